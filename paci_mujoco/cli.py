@@ -235,6 +235,39 @@ def cmd_characterize(a) -> int:
     return 0
 
 
+def cmd_residual_study(a) -> int:
+    from tqdm import tqdm
+
+    from paci_mujoco.residual_study import (
+        DEFAULT_RESIDUALS_V,
+        gray3_weakest,
+        run_study,
+        write_study,
+    )
+
+    try:
+        residuals = (list(DEFAULT_RESIDUALS_V) if a.residuals is None
+                     else [float(v) for v in a.residuals.split(",")])
+    except ValueError:
+        raise UserError(f"--residuals must be comma-separated numbers in V (e.g. 0.002,0.1,0.2), "
+                        f"got {a.residuals!r}") from None
+    t0 = time.perf_counter()
+    with tqdm(total=len(residuals), desc="residuals", disable=not sys.stderr.isatty()) as bar:
+        study = run_study(residuals, trials=a.trials, jobs=a.jobs, progress=bar.update)
+    paths = write_study(Path(a.out), study)
+    for p in study["points"]:
+        if p.get("standoff_m") is None:
+            print(f"r = {p['residual_V']:g} V: {p['error']}")
+            continue
+        m = p["sim_mean_N"]
+        print(f"r = {p['residual_V']:g} V ({100 * p['residual_share']:.0f} % of White at "
+              f"contact): standoff {1e3 * p['standoff_m']:.2f} mm, White {m['table3/white']:.2f} "
+              f"N, Gray3 {m['table3/gray3']:.2f} N, Gray3 the weakest: "
+              f"{'yes' if gray3_weakest(p) else 'no'}")
+    print(f"wrote {', '.join(map(str, paths))} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
 def cmd_bench(a) -> int:
     from paci_mujoco.bench import run_bench
 
@@ -287,6 +320,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="PNG of output against distance for the eight colours")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_characterize)
+    r = sub.add_parser("residual-study",
+                       help="re-calibrate for each calibration residual and predict Table III")
+    r.add_argument("--residuals", help="comma-separated residuals in V (default: 2 mV, then "
+                   "0.05 to 0.5 V in steps of 0.05)")
+    r.add_argument("--trials", type=int, default=3)
+    r.add_argument("--jobs", type=int, default=1)
+    r.add_argument("--out", default="out/residual_study")
+    r.set_defaults(func=cmd_residual_study)
+
     r = sub.add_parser("bench", help="closed loop against bare MuJoCo")
     r.add_argument("--repeats", type=int, default=5)
     r.add_argument("--json", action="store_true")

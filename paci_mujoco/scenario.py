@@ -33,6 +33,7 @@ class ObstacleSpec:
     mode: str = "velocity_then_force"  # or "hold": position mode at the start place
     contact_threshold_N: float = 0.3  # force that makes the driver switch to force mode
     force_after_contact_N: float = 0.0
+    nir_reflectance: float | None = None  # the paint's 940 nm reflectance; None: calibrated
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,6 +231,9 @@ def validate(sc: Scenario, where: str) -> None:
         raise bad("scenario.situation", "one of a, b, c, d", sc.situation)
     if sc.obstacle.color.lower() not in COLOR_NAMES:
         raise bad("obstacle.color", "one of " + ", ".join(COLOR_NAMES), sc.obstacle.color)
+    nir = sc.obstacle.nir_reflectance
+    if nir is not None and not 0.0 <= nir <= 1.0:
+        raise bad("obstacle.nir_reflectance", "in [0, 1] (or left out: the calibrated value)", nir)
     if sc.obstacle.mode not in OBSTACLE_MODES:
         raise bad("obstacle.mode", "one of " + ", ".join(OBSTACLE_MODES), sc.obstacle.mode)
     if sc.plant.trajectory not in ("constant", "minimum_jerk"):

@@ -98,6 +98,9 @@ class Simulation:
         cal = load_calibration()
         self.calibration = cal
         self.paint = make_paint(sc.obstacle.color, cal.nir_reflectance)
+        if sc.obstacle.nir_reflectance is not None:  # the scenario's own paint
+            self.paint = dataclasses.replace(self.paint,
+                                             nir_reflectance=sc.obstacle.nir_reflectance)
         self.rig = Rig(sc.rig, self.paint, xml=Path(sc.model))
         self.pr = Photoreflector(self.rig, sc.photoreflector_params())
         m, d = self.rig.model, self.rig.data
