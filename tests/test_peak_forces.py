@@ -12,6 +12,8 @@ TOLERANCE = {"calibration": 0.05, "prediction": 0.25}
 # Measured deviations and why (README, Results): the emulated sensor's reaction starts tens of
 # mm away, so darker paints, seen later, react for a shorter time and land softer, the opposite
 # of the paper's trend; and at -0.4 m/s the reduction is stronger than the paper's.
+# docs/studies/residual_study.md: the trend appears only with a residual >= 15 % of White's
+# contact output, which nothing outside Gray3's own row supports.
 NOT_REPRODUCED = {
     "table3/gray3": "sim 3.3 N vs paper 5.97 N: darker paints land softer here (reversed trend)",
     "table4/combined/-0.4": "sim 3.3 N vs paper 4.53 N (-27 %): stronger reduction at -0.4 m/s",
