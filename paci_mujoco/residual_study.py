@@ -249,11 +249,13 @@ def study_markdown(study: dict) -> str:
     for p in study["points"]:
         if p.get("standoff_m") is None:
             lines.append(f"\nr = {p['residual_V']} V: {p['error']}.")
+    command = ("paci-mujoco run scenarios/table3_position_mode.toml --trials 3"
+               " --set controller.gp=0.8 --set sensor.residual_V=R"
+               " --set rig.sensor_standoff_m=S --set obstacle.color=C"
+               " --set obstacle.nir_reflectance=A")
     lines += ["", "The residual's share is of White's calibrated output at contact. Any "
-              "cell is one command (the values are in residual_study.json): `paci-mujoco run "
-              "scenarios/table3_position_mode.toml --trials 3 --set controller.gp=0.8 --set "
-              "sensor.residual_V=R --set rig.sensor_standoff_m=S --set obstacle.color=C --set "
-              "obstacle.nir_reflectance=A`.", "",
+              "Table III cell is one command (the values are in residual_study.json): "
+              f"`{command}`.", "",
               "## An estimate that uses no impact force", "",
               "The grey paints are Munsell N8, N7 and N5 (Table II); ASTM D1535 gives their "
               "luminous reflectance Y = " + ", ".join(
