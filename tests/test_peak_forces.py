@@ -12,8 +12,8 @@ TOLERANCE = {"calibration": 0.05, "prediction": 0.25}
 # Measured deviations and why (README, Results): the emulated sensor's reaction starts tens of
 # mm away, so darker paints, seen later, react for a shorter time and land softer, the opposite
 # of the paper's trend; and at -0.4 m/s the reduction is stronger than the paper's.
-# docs/studies/residual_study.md: the trend appears only with a residual >= 15 % of White's
-# contact output, which nothing outside Gray3's own row supports.
+# docs/studies/residual_study.md: Gray3 flips only with a residual of 13-15 % of White's
+# contact output or more, above the range of the one independent (Munsell) estimate.
 NOT_REPRODUCED = {
     "table3/gray3": "sim 3.3 N vs paper 5.97 N: darker paints land softer here (reversed trend)",
     "table4/combined/-0.4": "sim 3.3 N vs paper 4.53 N (-27 %): stronger reduction at -0.4 m/s",
@@ -42,6 +42,15 @@ def test_peak_force_within_tolerance_of_the_paper(summary, row_id):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
+def test_the_baseline_agrees_with_the_independent_1d_reference(summary):
+    # Same calibrated numbers, no shared code (ideal servos, eq:xi, a different integrator).
+    from paci_mujoco.analysis.reference_1d import Reference1D, impact_peak
+
+    ref = impact_peak(Reference1D.from_calibration(gp_N_s=0.0)).peak_force_N
+    assert summary["table3/none"]["sim_mean_N"] == pytest.approx(ref, rel=0.03)
+
+
 @pytest.mark.xfail(strict=True, reason="reversed trend: darker paints land softer here")
 def test_gray3_has_the_weakest_reduction(summary):
     peaks = {c: summary[f"table3/{c}"]["sim_mean_N"] for c in COLOR_NAMES}
