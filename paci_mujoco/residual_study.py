@@ -84,7 +84,15 @@ def munsell_residual_share(ratios: dict[str, float] | None = None) -> dict:
     y_white, c = (float(v) for v in sol.x)
     sol0 = least_squares(lambda p: y / p[0] - ratio, [85.0])
     misfit0 = y / sol0.x[0] - ratio
+    # Two unknowns, three greys: each pair fitted exactly shows how loose the estimate is.
+    pairs = {}
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            # (y_i + c) / R = ratio_i and (y_j + c) / R = ratio_j, with R = Y_white + c.
+            big_r = (y[i] - y[j]) / (ratio[i] - ratio[j])
+            pairs[f"{names[i]}+{names[j]}"] = float((ratio[i] * big_r - y[i]) / big_r)
     return {"share": c / (y_white + c), "Y_white_pct": y_white, "c_pct": c,
+            "share_by_pair": pairs,
             "misfit": dict(zip(names, (float(v) for v in res(sol.x)), strict=True)),
             "misfit_without_residual": dict(zip(names, (float(v) for v in misfit0), strict=True)),
             "Y_pct": dict(zip(names, (float(v) for v in y), strict=True))}
@@ -148,6 +156,11 @@ def study_point(residual_V: float, trials: int = 3) -> dict:
     base["rig.sensor_standoff_m"] = float(standoff)
     sc = load_scenario(SCENARIO_DIR / file, base)
     nir = nir_reflectances(sc.rig, sc.sensor)
+    dark = sorted(c for c, a in nir.items() if not 0.0 <= a <= 1.0)
+    if dark:
+        return {"residual_V": float(residual_V), "standoff_m": None,
+                "error": "the residual exceeds what Table III's ratio leaves for "
+                         f"{', '.join(dark)} (its NIR reflectance would be outside [0, 1])"}
     white_contact = sum(_contact_parts_V(sc)) + residual_V
     out = {"residual_V": float(residual_V), "standoff_m": float(standoff),
            "residual_share": float(residual_V / white_contact), "nir_reflectance": nir,
@@ -192,7 +205,33 @@ def run_study(residuals_V: Sequence[float] = DEFAULT_RESIDUALS_V, *, trials: int
     contact = sum(_contact_parts_V(load_scenario(SCENARIO_DIR / _TABLE3))) + r_m
     munsell["residual_share"] = r_m / contact  # the residual's own share, as in the points
     return {"trials": trials, "points": points, "munsell": munsell,
+            "reference_1d": reference_1d_points(residuals_V),
             "paper_N": {k: v[2] for k, v in STUDY_ROWS.items()}}
+
+
+def reference_1d_points(residuals_V: Sequence[float]) -> list[dict]:
+    """The same question in the independent 1D reference (paci_mujoco.analysis.reference_1d).
+
+    No MuJoCo, no rays: the sensor is ``eq:xi`` with the fitted n and d_o and the rig's
+    detection floor. The paint's share of the signal comes from Table III's ratio and the
+    residual, as in the rig's calibration: ``(a S + r) / (S + r) = ratio``. Nothing is
+    re-fitted, so White is a prediction here too.
+    """
+    from paci_mujoco.analysis.reference_1d import Reference1D, impact_peak
+    from paci_mujoco.scenario import load_scenario
+
+    floor = load_scenario(SCENARIO_DIR / _TABLE3).detection_floor_V
+    out = []
+    for r in residuals_V:
+        ref = Reference1D.from_calibration(residual_V=float(r), floor_V=floor)
+        s = ref.white_contact_V
+        peaks = {}
+        for c in STUDY_COLORS:
+            paint_ratio = (PAPER_REFLECTANCE_RATIO[c] * (s + r) - r) / s
+            peaks[f"table3/{c}"] = impact_peak(ref, paint_ratio).peak_force_N
+        out.append({"residual_V": float(r), "residual_share": float(r / (s + r)),
+                    "sim_mean_N": peaks})
+    return out
 
 
 def gray3_weakest(point: dict) -> bool:
@@ -256,21 +295,47 @@ def study_markdown(study: dict) -> str:
     lines += ["", "The residual's share is of White's calibrated output at contact. Any "
               "Table III cell is one command (the values are in residual_study.json): "
               f"`{command}`.", "",
+              *_reference_1d_markdown(study.get("reference_1d", []), paper),
               "## An estimate that uses no impact force", "",
-              "The grey paints are Munsell N8, N7 and N5 (Table II); ASTM D1535 gives their "
+              "Assuming the grey paints' names (Table II: NEUTRAL GRAY8, 7, 5) are Munsell "
+              "values N8, N7 and N5, ASTM D1535 gives their "
               "luminous reflectance Y = " + ", ".join(
                   f"{k} {v:.1f} %" for k, v in mu["Y_pct"].items()) + ". Fitting Table III's "
               "grey ratios with an output affine in Y, ratio = (Y + c) / (Y_white + c), gives "
               f"Y_white = {mu['Y_white_pct']:.1f} % and a colour-independent share "
               f"c / (Y_white + c) = {100 * mu['share']:.1f} % of White's contact output "
               f"(misfit {points(mu['misfit'])} points; with c = 0: "
-              f"{points(mu['misfit_without_residual'])}"
-              f"). In this model that is a residual of {1e3 * mu['residual_V']:.0f} mV, "
+              f"{points(mu['misfit_without_residual'])}). Each pair of greys fitted exactly "
+              "gives " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in
+                                   mu.get("share_by_pair", {}).items())
+              + ": the estimate is loose, and its range includes no residual at all. In this "
+              f"model the least-squares share is a residual of {1e3 * mu['residual_V']:.0f} mV, "
               f"{100 * mu['residual_share']:.1f} % of White's output (the unpainted parts' "
-              "light is the rest of the share). The estimate assumes that the "
-              "paints' 940 nm reflectance follows their visible one, which for carbon-black greys "
-              "is only roughly so."]
+              "light is the rest of the share). The estimate also assumes that the paints' "
+              "940 nm reflectance follows their visible one, which for carbon-black greys is "
+              "only roughly so."]
     return "\n".join(lines) + "\n"
+
+
+def _reference_1d_markdown(points: list[dict], paper: dict) -> list[str]:
+    if not points:
+        return []
+    lines = ["## The same question in an independent 1D model", "",
+             "paci_mujoco/analysis/reference_1d.py shares no code with the rig: the sensor is "
+             "eq:xi (n = 4.34, d_o = 29 mm) with the rig's detection floor, the plant rides "
+             "rigidly on x_v, the contact is a spring and damper. Nothing is re-fitted per "
+             "column, so White is a prediction here too.", "",
+             "| row | paper (N) | " + " | ".join(
+                 f"r = {1e3 * p['residual_V']:.0f} mV ({100 * p['residual_share']:.0f} %)"
+                 for p in points) + " |",
+             "|---|---:|" + "---:|" * len(points)]
+    for c in STUDY_COLORS:
+        rid = f"table3/{c}"
+        lines.append(f"| {rid} | {paper[rid]:.2f} | "
+                     + " | ".join(f"{p['sim_mean_N'][rid]:.2f}" for p in points) + " |")
+    lines.append("| Gray3 the weakest | yes | " + " | ".join(
+        "yes" if gray3_weakest(p) else "no" for p in points) + " |")
+    return lines + [""]
 
 
 def _plot(path: Path, study: dict) -> None:

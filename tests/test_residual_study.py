@@ -22,10 +22,20 @@ from paci_mujoco.scenario import load_scenario
 from paci_mujoco.sim import Simulation
 
 
-def test_munsell_polynomial_ends_of_the_scale():
+def test_munsell_polynomial_against_the_1943_renotation():
     # ASTM D1535 is scaled so that V = 0 is black and V = 10 the perfect diffuser (Y = 100 %).
     assert munsell_luminous_reflectance(0.0) == 0.0
     assert munsell_luminous_reflectance(10.0) == pytest.approx(100.0, abs=0.01)
+    # The 1943 renotation (Newhall, Nickerson and Judd) tabulates Y relative to MgO, which
+    # reflects 97.5 % of the perfect diffuser; N5 is Y = 19.77 there.
+    assert munsell_luminous_reflectance(5.0) == pytest.approx(0.975 * 19.77, rel=2e-3)
+
+    def renotation_1943(v):
+        return 1.2219 * v - 0.23111 * v**2 + 0.23951 * v**3 - 0.021009 * v**4 + 0.0008404 * v**5
+
+    for v in (2.0, 5.0, 7.0, 8.0, 9.0):
+        assert munsell_luminous_reflectance(v) == pytest.approx(0.975 * renotation_1943(v),
+                                                                rel=5e-3)
     ys = [munsell_luminous_reflectance(v) for v in np.linspace(0, 10, 41)]
     assert np.all(np.diff(ys) > 0)
 
@@ -38,6 +48,17 @@ def test_the_affine_fit_recovers_a_known_residual():
     assert fit["share"] == pytest.approx(c / (y_white + c), rel=1e-6)
     assert fit["Y_white_pct"] == pytest.approx(y_white, rel=1e-6)
     assert max(abs(v) for v in fit["misfit"].values()) < 1e-8
+
+
+def test_a_residual_larger_than_gray3s_signal_is_reported_not_raised(monkeypatch):
+    import scipy.optimize
+
+    from paci_mujoco.residual_study import study_point
+
+    # Skip the standoff search (it only needs to return a standoff); the check comes after.
+    monkeypatch.setattr(scipy.optimize, "brentq", lambda f, a, b, **kw: 0.0084)
+    point = study_point(0.9, trials=1)
+    assert point["standoff_m"] is None and "gray3" in point["error"]
 
 
 def test_residual_for_share_inverts_the_share():
@@ -64,6 +85,7 @@ def test_write_study_writes_json_markdown_and_figure(tmp_path):
     study = {"trials": 1, "points": [_point(3.5), _point(4.5),
                                      {"residual_V": 9.0, "standoff_m": None, "error": "none"}],
              "munsell": {**munsell_residual_share(), "residual_V": 0.11, "residual_share": 0.05},
+             "reference_1d": [_point(4.5)],
              "paper_N": {k: v[2] for k, v in STUDY_ROWS.items()}}
     paths = write_study(tmp_path, study)
     assert [p.name for p in paths] == ["residual_study.json", "residual_study.md",
@@ -72,6 +94,7 @@ def test_write_study_writes_json_markdown_and_figure(tmp_path):
     md = paths[1].read_text()
     assert "| Gray3 the weakest | yes | no | yes |" in md
     assert "r = 9.0 V: none" in md
+    assert "independent 1D model" in md
     assert paths[2].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob("*.tmp*"))
 
