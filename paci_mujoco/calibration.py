@@ -130,7 +130,7 @@ SENSOR_TARGET = ("table3/white", "table3_position_mode.toml", {"controller.gp": 
 STANDOFF_BOUNDS_M = (0.007, 0.012)
 
 
-def _mean_peak(scenario_dir: Path, file: str, overrides: dict, trials: int) -> float:
+def mean_peak_N(scenario_dir: Path, file: str, overrides: dict, trials: int) -> float:
     import statistics
 
     from paci_mujoco.analysis.metrics import trial_metrics
@@ -146,19 +146,22 @@ def _mean_peak(scenario_dir: Path, file: str, overrides: dict, trials: int) -> f
     return statistics.fmean(peaks)
 
 
-def fit_sensor_placement(scenario_dir: Path, rig: dict, *, trials: int = 3, log=print) -> dict:
+def fit_sensor_placement(scenario_dir: Path, rig: dict, *, trials: int = 3,
+                         overrides: dict | None = None, log=print) -> dict:
     """The plate's standoff (the head's placement, README [5]) that gives White's Table III
     impact force at G_p = 0.8: a bracketed root of (mean peak - 3.81 N) by scipy's brentq.
 
     The standoff sets how close to the RPR-220's focal peak the obstacle gets, hence the
-    sensor's log-sensitivity in the last millimetres; the noise level stays an estimate."""
+    sensor's log-sensitivity in the last millimetres; the noise level stays an estimate.
+    `overrides` are further scenario keys held fixed during the search (e.g. the residual).
+    Raises ValueError when no standoff in STANDOFF_BOUNDS_M brackets the target."""
     from scipy.optimize import brentq
 
     row, file, ov, paper = SENSOR_TARGET
-    base = {**ov, **{f"rig.{k}": float(v) for k, v in rig.items()}}
+    base = {**ov, **{f"rig.{k}": float(v) for k, v in rig.items()}, **(overrides or {})}
 
     def err(standoff: float) -> float:
-        peak = _mean_peak(scenario_dir, file, {**base, "rig.sensor_standoff_m": standoff},
+        peak = mean_peak_N(scenario_dir, file, {**base, "rig.sensor_standoff_m": standoff},
                           trials)
         log(f"  sensor_standoff_m={standoff:.5f}  {row} mean peak {peak:.3f} N")
         return peak - paper

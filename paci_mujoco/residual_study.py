@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from paci_mujoco.calibration import mean_peak_N
 from paci_mujoco.errors import UserError
 from paci_mujoco.experiments import PAPER_FIG9_N, PAPER_TABLE3_N, PAPER_TABLE4_N
 from paci_mujoco.materials import PAPER_REFLECTANCE_RATIO
@@ -120,36 +120,21 @@ def residual_for_share(share: float) -> float:
     return float((share * (painted + rest) - rest) / (1.0 - share))
 
 
-def _mean_peak(file: str, overrides: dict, trials: int) -> float:
-    from paci_mujoco.analysis.metrics import trial_metrics
-    from paci_mujoco.scenario import load_scenario
-    from paci_mujoco.sim import Simulation
-
-    sc = load_scenario(SCENARIO_DIR / file, overrides)
-    peaks = []
-    for k in range(trials):
-        r = Simulation(sc, trial=k).run()
-        peaks.append(trial_metrics(r.meas["t_s"], r.meas["contact_force_N"],
-                                   r.meas["plant_x_m"]).peak_force_N)
-    return statistics.fmean(peaks)
-
-
 def study_point(residual_V: float, trials: int = 3) -> dict:
     """Re-calibrate the sensor for one residual and predict the study's rows (means, N)."""
-    from scipy.optimize import brentq
-
-    from paci_mujoco.calibration import SENSOR_TARGET, STANDOFF_BOUNDS_M, nir_reflectances
+    from paci_mujoco.calibration import (
+        SENSOR_TARGET,
+        STANDOFF_BOUNDS_M,
+        fit_sensor_placement,
+        nir_reflectances,
+    )
     from paci_mujoco.scenario import load_scenario
 
-    _, file, ov, paper = SENSOR_TARGET
+    _, file, _, paper = SENSOR_TARGET
     base = {"sensor.residual_V": float(residual_V)}
-
-    def err(standoff: float) -> float:
-        sets = {**base, **ov, "obstacle.color": "white", "rig.sensor_standoff_m": standoff}
-        return _mean_peak(file, sets, trials) - paper
-
     try:
-        standoff = brentq(err, *STANDOFF_BOUNDS_M, xtol=2e-5)
+        standoff = fit_sensor_placement(SCENARIO_DIR, {}, trials=trials, overrides=base,
+                                        log=lambda line: None)["sensor_standoff_m"]
     except ValueError:
         return {"residual_V": float(residual_V), "standoff_m": None,
                 "error": f"no standoff in {STANDOFF_BOUNDS_M} m gives White {paper} N"}
@@ -169,7 +154,7 @@ def study_point(residual_V: float, trials: int = 3) -> dict:
         sets = {**base, **sets}
         color = sets.get("obstacle.color", "white")
         sets["obstacle.nir_reflectance"] = nir[color]
-        out["sim_mean_N"][row_id] = _mean_peak(f, sets, trials)
+        out["sim_mean_N"][row_id] = mean_peak_N(SCENARIO_DIR, f, sets, trials)
     return out
 
 
