@@ -6,6 +6,7 @@ Entity paths are shared with `rerun_log`: the 3D scene lives under `world/`, the
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 TIMELINE = "sim_time"
@@ -27,6 +28,19 @@ def plot_path(group: str, series: str = "") -> str:
 # largest forces, the sensor's output range, f_p's usual span).
 DEFAULT_Y_RANGES = {"position": (-0.16, 0.16), "force": (-1.0, 18.0), "sensor": (-0.1, 2.5),
                     "virtual_force": (-30.0, 30.0)}
+
+
+def _time_panel(rrb: Any) -> Any:
+    """The time panel on the sim_time timeline, collapsed.
+
+    rerun-sdk up to 0.44 also let a blueprint pause playback (`play_state`); 0.45 removed that
+    argument (the viewer's own playback default applies there), so it is passed only where the
+    installed SDK still takes it.
+    """
+    kwargs: dict[str, Any] = {"timeline": TIMELINE, "state": "collapsed"}
+    if "play_state" in inspect.signature(rrb.TimePanel.__init__).parameters:
+        kwargs["play_state"] = "paused"
+    return rrb.TimePanel(**kwargs)
 
 
 def make_blueprint(
@@ -63,6 +77,6 @@ def make_blueprint(
         rrb.Horizontal(rig, plots, column_shares=[1.0, 1.0]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TIMELINE, state="collapsed", play_state="paused"),
+        _time_panel(rrb),
         auto_views=False,
     )
