@@ -18,13 +18,14 @@ import contextlib
 import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Protocol
 
 import mujoco
 import numpy as np
 
 from paci_mujoco import __version__
 from paci_mujoco.calibration import load_calibration
-from paci_mujoco.control.base import Command, Observation
+from paci_mujoco.control.base import Command, Controller, Observation
 from paci_mujoco.control.modes import DriverMode
 from paci_mujoco.control.trajectory import Constant, MinimumJerk
 from paci_mujoco.control.virtual_force import ViscousVirtualForce
@@ -37,6 +38,27 @@ from paci_mujoco.sensors.chain import SensorChainParams, build_chain
 from paci_mujoco.sensors.photoreflector import Photoreflector
 
 _CONTROLLER_ONLY_KEYS = ("gp", "saturation_N")
+
+
+class VirtualForce(Protocol):
+    """What the loop needs of a virtual force (`ViscousVirtualForce` is the scenario's)."""
+
+    xi_dot_over_xi_1_s: float
+
+    def update(self, xi_V: float) -> float:
+        """The newest filtered sensor output in; f_p on the plant along +x, N, out."""
+        ...
+
+    def reset(self) -> None:
+        ...
+
+
+class SensorLaw(Protocol):
+    """The photoreflector's object output against the plate-apex gap (the ray-cast table's
+    interface): gaps in m, shape (T,), to volts, shape (T,)."""
+
+    def object_output_V(self, gaps_m: np.ndarray) -> np.ndarray:
+        ...
 
 
 @contextlib.contextmanager
@@ -90,9 +112,15 @@ class Simulation:
     """
 
     def __init__(self, sc: Scenario, *, trial: int = 0, seed: int | None = None,
+                 controller: Controller | None = None,
+                 virtual_force: VirtualForce | None = None,
+                 sensor_law: SensorLaw | None = None,
                  reference_sensor: bool = False, rays_rate_hz: float = 0.0,
                  on_chunk: Callable[[Simulation, int, int], None] | None = None,
                  chunk_ticks: int = 50):
+        if reference_sensor and sensor_law is not None:
+            raise ValueError("reference_sensor casts the rays every step; it cannot be combined "
+                             "with a sensor_law")
         self.sc = sc
         self.seed = sc.seed + trial if seed is None else seed
         cal = load_calibration()
@@ -121,9 +149,11 @@ class Simulation:
         self.chain = build_chain(chain_params, plate_and_dark_V=self.pr.offset_V,
                                  rng=np.random.default_rng([self.seed, 1]), ideal=s_.ideal,
                                  block_len=self.spt, fast_filter=not reference_sensor)
-        self.vf = ViscousVirtualForce(sc.gp, facing=self.s, dt_s=self.period,
-                                      xi_floor_V=sc.detection_floor_V, saturation_N=s_.saturation_N)
-        self.controller = build_controller_from_spec(sc)
+        self.vf = virtual_force if virtual_force is not None else ViscousVirtualForce(
+            sc.gp, facing=self.s, dt_s=self.period, xi_floor_V=sc.detection_floor_V,
+            saturation_N=s_.saturation_N)
+        self.controller = controller if controller is not None else build_controller_from_spec(sc)
+        self.sensor_law = sensor_law if sensor_law is not None else self.pr
         self.trajectory = trajectory_of(sc)
         self.plant_driver = MotorDriver(m, d, "plant", sc.driver)
         self.obstacle_driver = MotorDriver(m, d, "obstacle", sc.driver)
@@ -168,6 +198,12 @@ class Simulation:
         self.contact = False
         self.contact_tick_time_s: float | None = None
         self._error: BaseException | None = None
+        self._state = "new"  # new -> running -> finished, or failed
+        self._ticks_done = 0  # ticks whose physics steps have been run
+        self._chunk_from = 0  # first tick not yet given to on_chunk
+        self.complete = False
+        self.observation: Observation | None = None
+        self.f_p_N = 0.0
 
     # -- the callback ---------------------------------------------------------------------------
     def _callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
@@ -197,7 +233,7 @@ class Simulation:
         if self._ref_obj is not None:
             obj = self._ref_obj[lo:i + 1] if lo >= 0 else np.repeat(self._ref_obj[i], spt)
         else:
-            obj = self.pr.object_output_V(self._gaps(block))
+            obj = self.sensor_law.object_output_V(self._gaps(block))
         raw, measured, filtered = self._sense(obj)
         n_new = i + 1 - j0
         self._xi_done = i + 1
@@ -213,6 +249,7 @@ class Simulation:
         x_d, v_d, a_d = self.trajectory(t)
         obs = Observation(t, s * float(row[c.plant_q]), s * float(row[c.plant_v]),
                           -compression, f_p, xi, x_d, v_d, a_d, self.contact)
+        self.observation, self.f_p_N = obs, f_p
         cmd: Command = self.controller.step(obs, self.period)
         drv = self.plant_driver
         if cmd.mode != drv.mode:
@@ -258,9 +295,16 @@ class Simulation:
         drv.apply(value, self.period)
 
     # -- running ---------------------------------------------------------------------------------
-    def run(self) -> SimResult:
-        """Simulate the whole trial. An exception in a controller reaches the caller unchanged;
-        `self.partial_result()` then holds what was recorded."""
+    @property
+    def done(self) -> bool:
+        """True once every tick of the trial has been run (or the run failed)."""
+        return self._state in ("failed", "finished") or (
+            self._state == "running" and self._ticks_done >= self.n_ticks)
+
+    def start(self) -> None:
+        """Place the rig at its initial state and reset the controller (once, before advance)."""
+        if self._state != "new":
+            raise RuntimeError(f"Simulation.start(): already started (state {self._state})")
         m, d, sc = self.rig.model, self.rig.data, self.sc
         self.rig.place(plant_x_m=self.s * sc.plant.start_x_m, gap_m=self.start_gap_m)
         self._obstacle_hold_q = float(d.qpos[self.rig.obstacle_qadr])
@@ -270,33 +314,100 @@ class Simulation:
             d.qvel[self.rig.obstacle_dadr] = self.s * sc.obstacle.speed_m_s
             mujoco.mj_forward(m, d)
         self.controller.reset(sc.plant.start_x_m, 0.0)
+        self.vf.reset()
         self.plant_driver.set_mode(DriverMode.POSITION)
         self.plant_driver.apply(self.s * sc.plant.start_x_m, self.period)
         self.complete = False
+        self._state = "running"
+
+    def advance(self, ticks: int = 1) -> int:
+        """Run up to `ticks` 1 kHz control ticks (fewer at the end); return how many ran.
+
+        The control callback is installed only while the physics steps; it is removed before
+        this returns, also when a controller raises (the exception reaches the caller
+        unchanged and the simulation is then failed: `partial_result()` holds what was
+        recorded). `on_chunk` is called every `chunk_ticks` ticks, with the callback removed.
+        """
+        if self._state != "running":
+            raise RuntimeError(f"Simulation.advance(): call start() first (state {self._state})"
+                               if self._state == "new" else
+                               f"Simulation.advance(): the run is {self._state}")
+        ticks = int(ticks)
+        if ticks < 0:
+            raise ValueError(f"ticks must be >= 0, got {ticks}")
+        m, d = self.rig.model, self.rig.data
+        end = min(self.n_ticks, self._ticks_done + ticks)
+        ran = 0
+        while self._ticks_done < end:
+            stop = end
+            if self.on_chunk is not None:
+                stop = min(stop, self._chunk_from + self.chunk_ticks)
+            with control_callback(self._callback):
+                for k in range(self._ticks_done, stop):
+                    mujoco.mj_step(m, d, nstep=min(self.spt, self.n_steps - k * self.spt))
+                    if self._error is not None:
+                        self._state = "failed"
+                        raise self._error
+                    self._ticks_done = k + 1
+                    ran += 1
+            if self.on_chunk is not None and (
+                    self._ticks_done - self._chunk_from >= self.chunk_ticks
+                    or self._ticks_done == self.n_ticks):
+                a, self._chunk_from = self._chunk_from, self._ticks_done
+                self.on_chunk(self, a, self._ticks_done)
+        return ran
+
+    def finish(self) -> SimResult:
+        """The trial's result once `done`: the samples after the last tick go through the signal
+        chain. Before that (a truncated run) it is `partial_result()`, marked incomplete."""
+        if self._state == "finished":
+            return self.result()
+        if self._state != "running" or self._ticks_done < self.n_ticks:
+            return self.partial_result()
+        # The force of the last state was computed by the last step's forward pass.
+        self._rows[self._i] = self.rig.data.sensordata
+        self._finish_sensor()
+        self.complete = True
+        self._state = "finished"
+        return self.result()
+
+    def run(self) -> SimResult:
+        """Simulate the whole trial: `start()`, `advance()` over every tick, `finish()`. An
+        exception in a controller reaches the caller unchanged; `self.partial_result()` then
+        holds what was recorded."""
+        self.start()
+        self.advance(self.n_ticks)
+        return self.finish()
+
+    def run_reference(self) -> SimResult:
+        """The loop as it was before `start`/`advance`/`finish`: one callback installation for
+        the whole trial. Kept as the reference the stepping API is tested against, bit for
+        bit."""
+        m, d = self.rig.model, self.rig.data
+        self.start()
         with control_callback(self._callback):
             done_ticks = 0
             for k in range(self.n_ticks):
                 nstep = min(self.spt, self.n_steps - k * self.spt)
                 mujoco.mj_step(m, d, nstep=nstep)
                 if self._error is not None:
+                    self._state = "failed"
                     raise self._error
                 if self.on_chunk is not None and (k + 1) % self.chunk_ticks == 0:
                     self.on_chunk(self, done_ticks, k + 1)
                     done_ticks = k + 1
             if self.on_chunk is not None and done_ticks < self.n_ticks:
                 self.on_chunk(self, done_ticks, self.n_ticks)
-        # The force of the last state was computed by the last step's forward pass.
-        self._rows[self._i] = d.sensordata
-        self._finish_sensor()
-        self.complete = True
-        return self.result()
+        self._ticks_done = self.n_ticks
+        return self.finish()
 
     def _finish_sensor(self) -> None:
         """Run the signal chain over the samples after the last tick (no control acts on them)."""
         a, b = self._xi_done, min(self._i, self.n_steps)
         if b <= a:
             return
-        raw, measured, filtered = self._sense(self.pr.object_output_V(self._gaps(self._rows[a:b])))
+        raw, measured, filtered = self._sense(
+            self.sensor_law.object_output_V(self._gaps(self._rows[a:b])))
         self.xi_raw[a:b], self.xi_meas[a:b], self.xi_filt[a:b] = raw, measured, filtered
         self._xi_done = b
 
