@@ -276,8 +276,26 @@ def cmd_bench(a) -> int:
     return 0
 
 
+def _version_line() -> str:
+    """This package's version and those of the libraries whose behaviour it depends on most."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from paci_mujoco import __version__
+
+    def v(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    deps = ", ".join(f"{n} {v(n)}" for n in ("mujoco", "rerun-sdk", "numpy"))
+    return f"paci-mujoco {__version__} ({deps}; Python {sys.version.split()[0]})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="paci-mujoco", description=__doc__)
+    p.add_argument("--version", action="version", version=_version_line(),
+                   help="print the version (and MuJoCo's, Rerun's, NumPy's) and exit")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run a scenario file")
     r.add_argument("scenario")
