@@ -46,13 +46,24 @@ class RigParams:
 class Rig:
     """The compiled model with parameters applied, and everything the loop reads, by name."""
 
-    def __init__(self, params: RigParams, paint: str | Paint = "white", *, xml: Path = SCENE_XML):
+    def __init__(self, params: RigParams, paint: str | Paint = "white", *, xml: Path = SCENE_XML,
+                 sensor_history: int = 0):
+        """`sensor_history` > 0 gives every sensor a history of at least that many samples
+        (MuJoCo's `nsample`, the same for all), which MuJoCo fills at every physics step; the
+        physics is unchanged."""
         params.validate()
         if not Path(xml).is_file():
             raise UserError(f"model file {xml} does not exist")
         self.params = params
         self.xml_path = Path(xml)
-        self.model = mujoco.MjModel.from_xml_path(str(xml))
+        if sensor_history > 0:
+            spec = mujoco.MjSpec.from_file(str(xml))
+            n = max([int(sensor_history)] + [int(s.nsample) for s in spec.sensors])
+            for sensor in spec.sensors:  # one length for all: their ring cursors move together
+                sensor.nsample = n
+            self.model = spec.compile()
+        else:
+            self.model = mujoco.MjModel.from_xml_path(str(xml))
         self.data = mujoco.MjData(self.model)
         self.paint = COLORS[paint] if isinstance(paint, str) else paint
         self._apply(params)

@@ -106,16 +106,23 @@ class _Columns:
 class Simulation:
     """One trial of a scenario on a freshly built rig.
 
+    The loop (module doc): the control callback is installed for the first physics step of
+    every 1 kHz tick only; the 10 kHz rows come from MuJoCo's sensor history. `reference_loop=
+    True` runs the plain form instead, a Python callback at every physics step that copies the
+    sensor row and runs the tick every tenth call; the two give bit-identical arrays.
+
     `reference_sensor=True` runs the plain reference of the fast sensing path: every LED's rays
     cast at every physics step (instead of the gap table) and scipy's sosfilt (instead of the
-    block-lifted filter). It is about 50 times slower and agrees to interpolation accuracy.
+    block-lifted filter), on the reference loop. It is about 50 times slower and agrees to
+    interpolation accuracy.
     """
 
     def __init__(self, sc: Scenario, *, trial: int = 0, seed: int | None = None,
                  controller: Controller | None = None,
                  virtual_force: VirtualForce | None = None,
                  sensor_law: SensorLaw | None = None,
-                 reference_sensor: bool = False, rays_rate_hz: float = 0.0,
+                 reference_sensor: bool = False, reference_loop: bool = False,
+                 rays_rate_hz: float = 0.0,
                  on_chunk: Callable[[Simulation, int, int], None] | None = None,
                  chunk_ticks: int = 50):
         if reference_sensor and sensor_law is not None:
@@ -129,7 +136,12 @@ class Simulation:
         if sc.obstacle.nir_reflectance is not None:  # the scenario's own paint
             self.paint = dataclasses.replace(self.paint,
                                              nir_reflectance=sc.obstacle.nir_reflectance)
-        self.rig = Rig(sc.rig, self.paint, xml=Path(sc.model))
+        # The reference loop (a Python callback at every physics step) is the plain form the
+        # history loop is tested against; the per-step ray cast needs it too.
+        self.reference_loop = bool(reference_loop or reference_sensor)
+        spt = int(round((1.0 / sc.control_rate_hz) / sc.rig.timestep_s))
+        self.rig = Rig(sc.rig, self.paint, xml=Path(sc.model),
+                       sensor_history=0 if self.reference_loop else spt)
         self.pr = Photoreflector(self.rig, sc.photoreflector_params())
         m, d = self.rig.model, self.rig.data
         self.dt = float(m.opt.timestep)
@@ -169,6 +181,8 @@ class Simulation:
         self.on_chunk = on_chunk
         self.chunk_ticks = chunk_ticks
         self._alloc()
+        if not self.reference_loop:
+            self._init_history_loop()
 
     # -- buffers ---------------------------------------------------------------------------------
     def _alloc(self) -> None:
@@ -205,7 +219,134 @@ class Simulation:
         self.observation: Observation | None = None
         self.f_p_N = 0.0
 
-    # -- the callback ---------------------------------------------------------------------------
+    def _init_history_loop(self) -> None:
+        m, d = self.rig.model, self.rig.data
+        self._sd = d.sensordata  # views of MjData's buffers, taken once
+        self._hist = d.history
+        self._hist_n = int(m.sensor_history[0, 0])
+        self._hist_cursor = int(m.sensor_historyadr[0]) + 1
+        self._hist_idx: dict[tuple[int, int], np.ndarray] = {}
+        self._pending: list[tuple] = []  # control rows not yet copied into _ctrl_rows
+        self._flushed = 0
+        from operator import itemgetter
+
+        self._part_getter = itemgetter(*self._part_cols) if self._n_part_cols > 1 else None
+        self._kernel = self.chain.block_kernel(self.spt, self._plate_V)
+        spt, n_t = self.spt, self.n_ticks
+        if self._kernel is not None and n_t > 1:
+            # Tick k >= 1 filters samples (k - 1) spt + 1 ... k spt: row k - 1 of these views.
+            def rows_of(a: np.ndarray) -> list[np.ndarray]:
+                return list(a[1:1 + (n_t - 1) * spt].reshape(n_t - 1, spt))
+
+            self._raw_rows = rows_of(self.xi_raw)
+            self._meas_rows = rows_of(self.xi_meas)
+            self._filt_rows = rows_of(self.xi_filt)
+        noise = next((st for st in self.chain.stages if hasattr(st, "reserve")), None)
+        if noise is not None:  # the whole trial's noise drawn now, the same stream
+            noise.reserve(self.n_steps + 2 * spt)
+
+    def _history_index(self, count: int) -> np.ndarray:
+        """Indices into `MjData.history` of the last `count` samples of every sensor, shaped
+        (count, nsensordata) like sensor rows, oldest first."""
+        cursor = int(self._hist[self._hist_cursor])
+        key = (cursor, count)
+        idx = self._hist_idx.get(key)
+        if idx is None:
+            m, n = self.rig.model, self._hist_n
+            if count > n:
+                raise RuntimeError(f"sensor history of {n} samples cannot hold {count} steps")
+            idx = np.zeros((count, m.nsensordata), dtype=np.intp)
+            for sid in range(m.nsensor):
+                a, dim, col = int(m.sensor_historyadr[sid]), int(m.sensor_dim[sid]), \
+                    int(m.sensor_adr[sid])
+                if int(m.sensor_history[sid, 0]) != n:
+                    raise RuntimeError("every sensor needs the same history length")
+                for r in range(count):
+                    phys = (cursor + 1 + n - count + r) % n  # ring: the slot after the newest
+                    for c in range(dim):          # holds the oldest; values follow the times
+                        idx[r, col + c] = a + 2 + n + phys * dim + c
+            self._hist_idx[key] = idx
+        return idx
+
+    def _copy_history(self, i: int, count: int) -> None:
+        """Rows i ... i + count - 1 (each state's full sensor row) from the sensor history."""
+        np.take(self._hist, self._history_index(count), out=self._rows[i:i + count],
+                mode="clip")
+
+    def _flush_ctrl(self) -> None:
+        pending = getattr(self, "_pending", None)
+        if pending:
+            a = self._flushed
+            self._ctrl_rows[a:a + len(pending)] = pending
+            self._flushed = a + len(pending)
+            pending.clear()
+
+    # -- the history loop's tick -----------------------------------------------------------------
+    def _history_callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """Installed for the first physics step of a tick only: runs the tick."""
+        if self._error is None:
+            try:
+                self._tick_history()
+            except BaseException as e:  # re-raised unchanged by advance()
+                self._error = e
+
+    def _tick_history(self) -> None:
+        """The tick at step i = k spt. Rows before i are in `_rows` (copied from the sensor
+        history after the previous tick's steps); row i is `sensordata` now, whose force is
+        still the previous step's (module doc). The same operations as `_tick`, leaner."""
+        k, spt, s = self._k, self.spt, self.s
+        i = k * spt
+        rows = self._rows
+        rows[i] = self._sd
+        kernel = self._kernel
+        if k and kernel is not None:
+            gap = np.dot(rows[i - spt + 1:i + 1], self._gap_w)
+            gap += self._gap0
+            xi = kernel(self.sensor_law.object_output_V(gap), self._raw_rows[k - 1],
+                        self._meas_rows[k - 1], self._filt_rows[k - 1])
+        else:
+            lo = i - spt + 1
+            j0 = lo if lo >= 0 else 0
+            block = rows[lo:i + 1] if lo >= 0 else np.repeat(rows[i:i + 1], spt, axis=0)
+            raw, measured, filtered = self._sense(self.sensor_law.object_output_V(
+                self._gaps(block)))
+            n_new = i + 1 - j0
+            self.xi_raw[j0:i + 1] = raw[-n_new:]
+            self.xi_meas[j0:i + 1] = measured[-n_new:]
+            self.xi_filt[j0:i + 1] = filtered[-n_new:]
+            xi = float(filtered[-1])
+        self._xi_done = i + 1
+        vf = self.vf
+        f_p = vf.update(xi)
+        t = i * self.dt
+        c = self.cols
+        row = rows[i].tolist()
+        compression = -row[c.force_x]  # the previous step's force, see module doc
+        self._obstacle_program(compression, t)
+        x_d, v_d, a_d = self.trajectory(t)
+        obs = Observation(t, s * row[c.plant_q], s * row[c.plant_v], -compression, f_p, xi,
+                          x_d, v_d, a_d, self.contact)
+        self.observation = obs
+        self.f_p_N = f_p
+        ctl = self.controller
+        cmd: Command = ctl.step(obs, self.period)
+        drv = self.plant_driver
+        mode = cmd.mode
+        if mode != drv.mode:
+            drv.set_mode(mode)
+        drv.apply(s * cmd.value, self.period)
+        rec = (t, xi, vf.xi_dot_over_xi_1_s, f_p, -compression, x_d, cmd.value, int(mode),
+               int(self.obstacle_driver.mode), 1.0 if self.contact else 0.0)
+        if self._n_part_cols:
+            sig = ctl.signals()
+            getter = self._part_getter
+            rec += getter(sig) if getter is not None else (sig[self._part_cols[0]],)
+        self._pending.append(rec)
+        if self.rays_every and k % self.rays_every == 0:
+            self._ray_log.append((t, self.pr.cast()))
+        self._k = k + 1
+
+    # -- the reference loop's callback -----------------------------------------------------------
     def _callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         if self._error is not None:
             return
@@ -342,20 +483,56 @@ class Simulation:
             stop = end
             if self.on_chunk is not None:
                 stop = min(stop, self._chunk_from + self.chunk_ticks)
-            with control_callback(self._callback):
-                for k in range(self._ticks_done, stop):
-                    mujoco.mj_step(m, d, nstep=min(self.spt, self.n_steps - k * self.spt))
-                    if self._error is not None:
-                        self._state = "failed"
-                        raise self._error
-                    self._ticks_done = k + 1
-                    ran += 1
+            if self.reference_loop:
+                with control_callback(self._callback):
+                    for k in range(self._ticks_done, stop):
+                        mujoco.mj_step(m, d, nstep=min(self.spt, self.n_steps - k * self.spt))
+                        if self._error is not None:
+                            self._state = "failed"
+                            raise self._error
+                        self._ticks_done = k + 1
+                        ran += 1
+            else:
+                ran += self._advance_history(stop)
             if self.on_chunk is not None and (
                     self._ticks_done - self._chunk_from >= self.chunk_ticks
                     or self._ticks_done == self.n_ticks):
                 a, self._chunk_from = self._chunk_from, self._ticks_done
                 self.on_chunk(self, a, self._ticks_done)
         return ran
+
+    def _advance_history(self, stop: int) -> int:
+        """Ticks `_ticks_done` ... stop - 1: the callback for one step, then the tick's other
+        steps with no Python in the loop, then one copy of their rows from the history."""
+        m, d, spt, n_steps = self.rig.model, self.rig.data, self.spt, self.n_steps
+        cb, set_cb, step = self._history_callback, mujoco.set_mjcb_control, mujoco.mj_step
+        first = self._ticks_done
+        previous = mujoco.get_mjcb_control()
+        try:
+            for k in range(first, stop):
+                i = k * spt
+                count = min(spt, n_steps - i)
+                set_cb(cb)
+                try:
+                    step(m, d)
+                finally:
+                    set_cb(None)
+                if self._error is not None:
+                    self._copy_history(i, 1)
+                    self._i = i + 1
+                    self._state = "failed"
+                    raise self._error
+                if count > 1:
+                    step(m, d, nstep=count - 1)
+                self._copy_history(i, count)
+                self._i = i + count
+                self._ticks_done = k + 1
+        except BaseException:
+            self._state = "failed"
+            raise
+        finally:
+            set_cb(previous)
+        return self._ticks_done - first
 
     def finish(self) -> SimResult:
         """The trial's result once `done`: the samples after the last tick go through the signal
@@ -364,8 +541,9 @@ class Simulation:
             return self.result()
         if self._state != "running" or self._ticks_done < self.n_ticks:
             return self.partial_result()
-        # The force of the last state was computed by the last step's forward pass.
-        self._rows[self._i] = self.rig.data.sensordata
+        if self.reference_loop:
+            # The force of the last state was computed by the last step's forward pass.
+            self._rows[self._i] = self.rig.data.sensordata
         self._finish_sensor()
         self.complete = True
         self._state = "finished"
@@ -377,28 +555,6 @@ class Simulation:
         holds what was recorded."""
         self.start()
         self.advance(self.n_ticks)
-        return self.finish()
-
-    def run_reference(self) -> SimResult:
-        """The loop as it was before `start`/`advance`/`finish`: one callback installation for
-        the whole trial. Kept as the reference the stepping API is tested against, bit for
-        bit."""
-        m, d = self.rig.model, self.rig.data
-        self.start()
-        with control_callback(self._callback):
-            done_ticks = 0
-            for k in range(self.n_ticks):
-                nstep = min(self.spt, self.n_steps - k * self.spt)
-                mujoco.mj_step(m, d, nstep=nstep)
-                if self._error is not None:
-                    self._state = "failed"
-                    raise self._error
-                if self.on_chunk is not None and (k + 1) % self.chunk_ticks == 0:
-                    self.on_chunk(self, done_ticks, k + 1)
-                    done_ticks = k + 1
-            if self.on_chunk is not None and done_ticks < self.n_ticks:
-                self.on_chunk(self, done_ticks, self.n_ticks)
-        self._ticks_done = self.n_ticks
         return self.finish()
 
     def _finish_sensor(self) -> None:
@@ -418,8 +574,11 @@ class Simulation:
         # Rows the signal chain has processed (all of them once the run is complete).
         c, n = self.cols, min(self._xi_done, self.n_steps)
         rows = self._rows
-        acc = rows[1:n + 1]  # acceleration-stage sensors, shifted back one step
+        self._flush_ctrl()
         state = rows[:n]
+        # Acceleration-stage sensors (forces) of the same states: the reference loop's row i
+        # holds the force of state i - 1; the history holds each state's own row.
+        acc = rows[1:n + 1] if self.reference_loop else state
         t = np.arange(n) * self.dt
         gap = self._gaps(state)
         meas = {

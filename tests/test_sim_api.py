@@ -1,7 +1,7 @@
 """The stepping API of `Simulation` (start / advance / finish) and the injected parts.
 
-The reference is `Simulation.run_reference()`, the loop as it was before the API: one callback
-installation for the whole trial. Every array must be bit-identical to it.
+The reference is `Simulation(reference_loop=True)`, the loop as it was before: a Python callback
+at every physics step. Every array of the history loop must be bit-identical to it.
 """
 
 import mujoco
@@ -23,6 +23,10 @@ CASES = [
     ("table4_pacic.toml", {"obstacle.color": "gray2"}),
     ("fujiki_serial.toml", {}),
     ("table3_position_mode.toml", {"obstacle.start_gap_m": 0.03}),
+    ("situation_b.toml", {}),
+    ("table4_pacac.toml", {"sensor.noise_sd_V": 0.003}),
+    ("baseline_sato.toml", {}),
+    ("baseline_guadarrama.toml", {}),
 ]
 
 
@@ -42,14 +46,14 @@ def _assert_same(a, b):
 
 @pytest.mark.parametrize(("name", "over"), CASES)
 def test_run_is_bit_identical_to_the_reference_loop(name, over):
-    ref = Simulation(_sc(name, over), trial=1).run_reference()
+    ref = Simulation(_sc(name, over), trial=1, reference_loop=True).run()
     new = Simulation(_sc(name, over), trial=1).run()
     _assert_same(ref, new)
 
 
 def test_advancing_in_uneven_steps_gives_the_same_run():
     sc = _sc("table4_pacic.toml")
-    ref = Simulation(sc).run_reference()
+    ref = Simulation(sc, reference_loop=True).run()
     sim = Simulation(sc)
     sim.start()
     sizes = [1, 0, 7, 1, 30, 123]
@@ -222,3 +226,37 @@ def test_stepping_out_of_order_is_refused():
 def test_reference_sensor_and_a_sensor_law_do_not_combine():
     with pytest.raises(ValueError, match="sensor_law"):
         Simulation(_sc("situation_c.toml"), reference_sensor=True, sensor_law=_FlatLaw(0.1))
+
+
+def test_streaming_and_ray_logging_give_the_same_run_on_both_loops():
+    """Chunks for a live viewer and the 50 Hz ray log: the same arrays, the same rays."""
+    sc = _sc("table4_pacic.toml")
+    seen = {True: [], False: []}
+    out = {}
+    for ref in (True, False):
+        def on_chunk(sim, a, b, ref=ref):
+            seen[ref].append((a, b, sim.partial_result().meas["xi_filt_V"].copy()))
+        out[ref] = Simulation(sc, reference_loop=ref, rays_rate_hz=50.0, on_chunk=on_chunk,
+                              chunk_ticks=13).run()
+    _assert_same(out[True], out[False])
+    for k in out[True].rays:
+        assert np.array_equal(out[True].rays[k], out[False].rays[k], equal_nan=True), k
+    assert [(a, b) for a, b, _ in seen[True]] == [(a, b) for a, b, _ in seen[False]]
+    for (_, _, x), (_, _, y) in zip(seen[True], seen[False], strict=True):
+        assert np.array_equal(x, y)
+
+
+def test_the_history_loop_calls_python_once_per_tick():
+    """The control callback runs once per 1 kHz tick, not at every 10 kHz step."""
+    sim = Simulation(_sc("situation_c.toml"))
+    calls = []
+    original = sim._history_callback
+
+    def counting(m, d):
+        calls.append(d.time)
+        original(m, d)
+
+    sim._history_callback = counting
+    sim.run()
+    assert len(calls) == sim.n_ticks
+    np.testing.assert_allclose(np.diff(calls), sim.period, rtol=1e-9)

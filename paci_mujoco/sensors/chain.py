@@ -99,12 +99,18 @@ class AdditiveNoise:
     def process(self, block: np.ndarray) -> np.ndarray:
         n = block.shape[0]
         if self._next + n > self._pool.shape[0]:
-            rest = self._pool[self._next:]
-            self._pool = np.concatenate([rest, self._rng.normal(0.0, self.sd_V, self._CHUNK)])
-            self._next = 0
+            self.reserve(n)
         out = self._pool[self._next:self._next + n] + block
         self._next += n
         return out
+
+    def reserve(self, n: int) -> None:
+        """Draw ahead until at least `n` samples are pooled (the stream stays the same: the
+        same chunks, consumed in the same order)."""
+        while self._pool.shape[0] - self._next < n:
+            rest = self._pool[self._next:]
+            self._pool = np.concatenate([rest, self._rng.normal(0.0, self.sd_V, self._CHUNK)])
+            self._next = 0
 
     def reset(self) -> None:
         pass
@@ -416,6 +422,76 @@ class SignalChain:
         """Reset every stage."""
         for stage in self.stages:
             stage.reset()
+
+    def block_kernel(self, block_len: int, offset_V: float):
+        """A lean form of `process` for the simulation's 1 kHz tick, or None.
+
+        For the rig's chain (dark -> [noise] -> [ADC] -> calibration -> block low-pass of
+        `block_len`), returns ``kernel(obj, raw_out, meas_out, filt_out) -> float``: the same
+        floating-point operations as ``raw = obj + offset_V`` followed by `process(raw)`, in the
+        same order, on the same stage state, but written into the caller's arrays (views of
+        `block_len` samples) with no temporaries and no per-stage calls. It returns the last
+        filtered sample. It may be used only once the low-pass has its state (after the first
+        `process`); blocks of any other length go through `process`.
+        """
+        st, k = self.stages, 0
+
+        def take(cls):
+            nonlocal k
+            if k < len(st) and type(st[k]) is cls:
+                k += 1
+                return st[k - 1]
+            return None
+
+        dark, noise, quant = take(DarkCurrent), take(AdditiveNoise), take(Quantizer)
+        cal, lp = take(Calibration), take(ButterworthLowPass)
+        if None in (dark, cal, lp) or k != len(st) or lp.block_len != block_len:
+            return None
+        n, nz = int(block_len), lp._nz
+        x = np.empty(n)
+        v, m = lp._v, lp._m  # the filter's own state vector and block matrix (updated in place)
+        vz, vu = v[:nz], v[nz:]
+        res = np.empty(nz + n)
+        rz, ry = res[:nz], res[nz:]
+        add, mul, sub, dot, copyto = np.add, np.multiply, np.subtract, np.dot, np.copyto
+        rint, minimum, maximum = np.rint, np.minimum, np.maximum
+        off, dark_V = float(offset_V), dark.offset_V
+        sub_V, res_V = cal.subtract_V, cal.residual_V
+        q_lsb = q_inv = q_max = q_fs = None
+        if quant is not None:
+            q_lsb, q_inv, q_max, q_fs = quant.lsb_V, quant._inv_lsb, quant._max_code, \
+                quant.full_scale_V
+
+        def kernel(obj, raw, meas, filt) -> float:
+            add(obj, off, out=raw)  # the optical output: object + plate
+            add(raw, dark_V, out=x)  # DarkCurrent
+            if noise is not None:  # AdditiveNoise
+                j = noise._next
+                if j + n > noise._pool.shape[0]:
+                    noise.reserve(n)
+                    j = noise._next
+                add(noise._pool[j:j + n], x, out=x)
+                noise._next = j + n
+            if q_lsb is not None:  # Quantizer
+                mul(x, q_inv, out=x)
+                rint(x, out=x)
+                if q_max is not None:
+                    minimum(x, q_max, out=x)
+                    maximum(x, -q_max, out=x)
+                mul(x, q_lsb, out=x)
+            elif q_fs is not None:
+                minimum(x, q_fs, out=x)
+                maximum(x, -q_fs, out=x)
+            sub(x, sub_V, out=meas)  # Calibration
+            if res_V:
+                add(meas, res_V, out=meas)
+            copyto(vu, meas)  # ButterworthLowPass, lifted block form
+            dot(m, v, out=res)
+            copyto(vz, rz)
+            copyto(filt, ry)
+            return float(ry[n - 1])
+
+        return kernel
 
 
 @dataclass(frozen=True, kw_only=True)
