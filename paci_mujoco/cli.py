@@ -155,7 +155,7 @@ def cmd_reproduce(a) -> int:
                             mcap_dir=rec_dir, progress=bar.update)
     wall = time.perf_counter() - t0
     summary = summarize(rows, outcomes)
-    summary["wall_time_s"] = wall
+    summary["wall_s"] = wall
     summary["jobs"] = a.jobs
     write_report(out, summary, outcomes, wall)
     print(f"wrote {out / 'report.md'}, {out / 'results.json'} ({wall:.1f} s, {a.jobs} jobs)")
@@ -358,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from paci_mujoco.threads import single_threaded_blas
+
+    single_threaded_blas()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import statistics
 from collections.abc import Callable
@@ -86,6 +87,7 @@ class TrialOutcome:
     second_peak: bool
     contact: bool
     traces: dict | None = None
+    simulated_s: float = 0.0  # rig time of the trial
 
 
 def _run_one(args) -> TrialOutcome:
@@ -112,7 +114,8 @@ def _run_one(args) -> TrialOutcome:
         name = row.id.replace("/", "_") + f"_trial{trial}.mcap"
         write_mcap(Path(mcap_dir) / name, r)
     return TrialOutcome(row.id, trial, sim.seed, met.peak_force_N, met.precontact_displacement_m,
-                        met.second_peak, met.contact_time_s is not None, traces)
+                        met.second_peak, met.contact_time_s is not None, traces,
+                        simulated_s=sim.n_steps * sim.dt)
 
 
 def run_rows(rows: list[Row], *, trials: int, jobs: int = 1, keep_traces: set[str] = frozenset(),
@@ -128,7 +131,9 @@ def run_rows(rows: list[Row], *, trials: int, jobs: int = 1, keep_traces: set[st
             if progress:
                 progress()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        from paci_mujoco.threads import single_threaded_blas
+
+        with ProcessPoolExecutor(max_workers=jobs, initializer=single_threaded_blas) as ex:
             for o in ex.map(_run_one, tasks):
                 out[o.row_id].append(o)
                 if progress:
@@ -162,7 +167,8 @@ def summarize(rows: list[Row], outcomes: dict) -> dict:
     white_eff = effects.get("white")
     for c in COLOR_NAMES:
         ratio[c] = {"paper": PAPER_REFLECTANCE_RATIO[c]}
-    return {"package_version": __version__, "rows": table,
+    simulated = math.fsum(o.simulated_s for r in rows for o in outcomes[r.id])
+    return {"package_version": __version__, "rows": table, "simulated_s": simulated,
             "reduction_effect_pct": {c: {"paper": PAPER_TABLE3_EFFECT_PCT[c], "sim": v}
                                      for c, v in effects.items()},
             "reduction_effect_ratio_to_white_pct": {
@@ -187,6 +193,13 @@ def reflectance_ratios_sim() -> dict[str, float]:
     return {c: v / out["white"] for c, v in out.items()}
 
 
+def _wall_ratio(summary: dict, wall_s: float) -> str:
+    sim = summary.get("simulated_s") or 0.0
+    if sim <= 0.0:
+        return "no rig time simulated"
+    return f"{wall_s / sim:.3f} s of wall time per simulated second"
+
+
 def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     ratios = reflectance_ratios_sim()
@@ -199,7 +212,9 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
 
     figs = make_figures(out_dir, summary, outcomes)
     lines = [f"# paci-mujoco reproduction (version {summary['package_version']})", "",
-             f"Wall time: {wall_s:.1f} s. Trials per condition: "
+             f"Simulated: {summary.get('simulated_s', 0.0):.1f} s of rig time over all "
+             f"trials, in {wall_s:.1f} s wall time ({_wall_ratio(summary, wall_s)}). "
+             f"Trials per condition: "
              f"{len(summary['rows'][0]['sim_trials_N'])}. Rows marked *calibration* were "
              "fitted (DESIGN.md Sec. 2); *prediction* rows were not.", "",
              "| row | role | paper (N) | sim mean (N) | sim SD (N) | trials (N) | deviation |",

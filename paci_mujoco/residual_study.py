@@ -178,7 +178,9 @@ def run_study(residuals_V: Sequence[float] = DEFAULT_RESIDUALS_V, *, trials: int
             if progress:
                 progress()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        from paci_mujoco.threads import single_threaded_blas
+
+        with ProcessPoolExecutor(max_workers=jobs, initializer=single_threaded_blas) as ex:
             for p in ex.map(_point, tasks):
                 points.append(p)
                 if progress:

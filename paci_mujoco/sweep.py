@@ -163,7 +163,18 @@ def _worker_init() -> None:
     interrupted sweep prints one line, not a traceback per worker."""
     import signal
 
+    from paci_mujoco.threads import single_threaded_blas
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    single_threaded_blas()
+
+
+def _evaluate_on_ray(task: Task) -> dict:
+    """`evaluate` in a Ray worker, which does not start from our CLI: one BLAS thread."""
+    from paci_mujoco.threads import single_threaded_blas
+
+    single_threaded_blas()
+    return evaluate(task)
 
 
 class Executor:
@@ -229,7 +240,7 @@ class Executor:
                                 f"{' at ' + self.address if self.address else ''}: {first}"
                                 ) from None
             self._ray_started = True
-        self._remote = ray.remote(num_cpus=1, max_retries=1)(evaluate)
+        self._remote = ray.remote(num_cpus=1, max_retries=1)(_evaluate_on_ray)
 
     def run(self, tasks: Iterable[Task], on_result: Callable[[Task, dict], None]) -> None:
         tasks = list(tasks)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.signal import find_peaks
 
 # A force peak counts when it stands this far above its surroundings (the sensor's noise is far
 # below; the paper's SDs are about 0.05 N).
@@ -38,6 +37,8 @@ def contact_index(force_N: np.ndarray, threshold_N: float = _CONTACT_THRESHOLD_N
 
 
 def _peaks(force_N: np.ndarray, scale_N: float) -> np.ndarray:
+    from scipy.signal import find_peaks  # most of a second to import: only where it is used
+
     prominence = max(_MIN_PROMINENCE_N, _RELATIVE_PROMINENCE * scale_N)
     peaks, _ = find_peaks(force_N, prominence=prominence)
     return peaks

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # scipy.signal takes most of a second to import: only where it is used
+    import scipy.signal
 
 
 def eta(omega_a: float, sigma_m: float, nu_m_s: float) -> float:
@@ -185,6 +188,8 @@ def transfer_functions(
 ) -> tuple[scipy.signal.lti, scipy.signal.lti]:
     """X/F_p and X/F_c of ``eq:Laplace_X_final``: 1/(M_a s^2 + D_a s + K_a) and
     1/(M_i s^2 + D_i s + K_i)."""
+    import scipy.signal
+
     return (
         scipy.signal.lti([1.0], [M_a, D_a, K_a]),
         scipy.signal.lti([1.0], [M_i, D_i, K_i]),

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import scipy.signal
 
 __all__ = [
     "AdditiveNoise",
@@ -213,6 +212,8 @@ def _design_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
         raise ValueError(f"order must be a positive integer, got {order}")
     if not 0.0 < cutoff_hz < 0.5 * fs_hz:
         raise ValueError(f"cutoff_hz must be in (0, fs_hz / 2), got {cutoff_hz} at {fs_hz}")
+    import scipy.signal  # most of a second to import: only once a filter is built
+
     return scipy.signal.butter(int(order), cutoff_hz, btype="low", fs=fs_hz, output="sos")
 
 
@@ -224,6 +225,9 @@ class _LowPass:
         self.cutoff_hz = float(cutoff_hz)
         self.fs_hz = float(fs_hz)
         self.sos = _design_sos(order, cutoff_hz, fs_hz)
+        import scipy.signal
+
+        self._sosfilt = scipy.signal.sosfilt
         self._zi_unit = scipy.signal.sosfilt_zi(self.sos)  # steady state for a unit input
         self._zi: np.ndarray | None = None  # shape (n_sections, 2); None until the first sample
 
@@ -258,7 +262,7 @@ class ReferenceButterworthLowPass(_LowPass):
         if block.shape[0] == 0:
             return block.astype(float)
         zi = self._start(block) if self._zi is None else self._zi
-        out, self._zi = scipy.signal.sosfilt(self.sos, block, zi=zi)
+        out, self._zi = self._sosfilt(self.sos, block, zi=zi)
         return out
 
 
@@ -359,7 +363,7 @@ class ButterworthLowPass(_LowPass):
             self._zi = self._start(block)
             self._v[:nz] = self._zi.ravel()
         if block.shape[0] != self.block_len:
-            out, zf = scipy.signal.sosfilt(self.sos, block, zi=self._v[:nz].reshape(-1, 2))
+            out, zf = self._sosfilt(self.sos, block, zi=self._v[:nz].reshape(-1, 2))
             self._v[:nz] = zf.ravel()
             return out
         v = self._v

@@ -16,14 +16,21 @@ emulated calibration removes (paci_mujoco.sensors.chain). The model `eq:xi` is n
 its n and d_o come out of this geometry (`characterize`).
 
 Because the rig moves along one axis only, the output is a function of the plate-apex gap;
-`Photoreflector` tabulates it once from the rays (`GapTable`) and interpolates at run time. The
-per-step ray cast (`Photoreflector.cast`) is the plain reference the table is tested against.
+`Photoreflector` tabulates it from the rays (`GapTable`, one cast per gap) and interpolates at
+run time. The table is cached on disk, keyed by everything it depends on (`table_key`), so a
+geometry is cast once across processes and runs. The per-step ray cast (`Photoreflector.cast`)
+is the plain reference the table is tested against.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import math
+import os
+import tempfile
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -137,22 +144,144 @@ class GapTable:
     other_unit: np.ndarray
 
 
-# One table per geometry (model file, ray parameters, head placement): built once per process.
-_TABLES: dict[tuple, GapTable] = {}
+# Bump when the cast or the table's layout changes: old cache files then no longer match.
+TABLE_FORMAT = "gap-table-1"
+
+# Tables built or loaded in this process, by key.
+_TABLES: dict[str, GapTable] = {}
 
 
 def gap_table(rig: Rig, params: PhotoreflectorParams) -> GapTable:
-    key = (str(rig.xml_path), params, rig.params.sensor_standoff_m)
-    if key not in _TABLES:
-        _TABLES[key] = _build_table(rig, params)
-    return _TABLES[key]
+    """The ray-cast table of this geometry: from this process's memory, else from the disk
+    cache (`table_cache_dir()`), else cast now (and stored there)."""
+    key = table_key(rig, params)
+    table = _TABLES.get(key)
+    if table is None:
+        table = _load_table(key, params)
+        if table is None:
+            table = _build_table(rig, params)
+            _store_table(key, table)
+        _TABLES[key] = table
+    return table
+
+
+def table_key(rig: Rig, params: PhotoreflectorParams) -> str:
+    """A hash of everything the table depends on, and nothing else.
+
+    The geometry the rays see (geoms, bodies, joints, sites, meshes, and the qpos the rig is
+    placed from), the elements' sites, the excluded plant body, the ray parameters and the gap
+    grid, MuJoCo's version (its ray casting) and `TABLE_FORMAT`. Not the paint, the masses, the
+    compliance, the gain or the offsets: the table is per unit reflectance, before the gain.
+    """
+    m = rig.model
+    h = hashlib.sha256()
+
+    def put(*items) -> None:
+        for it in items:
+            a = np.ascontiguousarray(it)
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+
+    h.update(f"{TABLE_FORMAT}|mujoco {mujoco.__version__}|".encode())
+    ray = [getattr(params, f) for f in ("n_rays", "cone_half_angle_rad", "led_pattern_exponent",
+                                        "detector_acceptance_exponent", "table_max_gap_m",
+                                        "table_step_m")]
+    h.update(repr(ray).encode())
+    put(m.geom_type, m.geom_size, m.geom_pos, m.geom_quat, m.geom_bodyid, m.geom_group,
+        m.geom_dataid, m.geom_rgba[:, 3], m.geom_matid, m.mat_rgba[:, 3],
+        m.body_parentid, m.body_pos, m.body_quat, m.body_weldid,
+        m.jnt_type, m.jnt_bodyid, m.jnt_pos, m.jnt_axis, m.jnt_qposadr, m.qpos0,
+        m.site_bodyid, m.site_pos, m.site_quat,
+        m.mesh_vertadr, m.mesh_vertnum, m.mesh_vert, m.mesh_faceadr, m.mesh_facenum,
+        m.mesh_face, m.hfield_size, m.hfield_data)
+    put(np.array([rig.hemisphere_geom, rig.plant_body, rig.plant_qadr, rig.obstacle_qadr,
+                  rig.compliance_qadr, *rig.led_sites, *rig.det_sites]),
+        np.array([rig.gap_at_home_m]))
+    return h.hexdigest()
+
+
+def table_cache_dir() -> Path | None:
+    """Where tables are cached: `$PACI_MUJOCO_CACHE_DIR` if set (empty: no disk cache), else
+    `$XDG_CACHE_HOME/paci-mujoco`, else `~/.cache/paci-mujoco`; the files are in its
+    `gap_tables/` folder."""
+    env = os.environ.get("PACI_MUJOCO_CACHE_DIR")
+    if env is not None:
+        return Path(env) / "gap_tables" if env.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "paci-mujoco" / "gap_tables"
+
+
+def _grid(params: PhotoreflectorParams) -> np.ndarray:
+    return np.arange(0.0, params.table_max_gap_m + params.table_step_m / 2, params.table_step_m)
+
+
+def _load_table(key: str, params: PhotoreflectorParams) -> GapTable | None:
+    """The cached table, or None when there is none or it is unreadable or does not fit."""
+    folder = table_cache_dir()
+    if folder is None:
+        return None
+    path = folder / f"{key}.npy"
+    try:
+        a = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    gaps = _grid(params)
+    if a.shape != (3, gaps.size) or a.dtype != np.float64 or not np.isfinite(a).all() \
+            or not np.array_equal(a[0], gaps):
+        return None
+    return GapTable(a[0].copy(), a[1].copy(), a[2].copy())
+
+
+def _store_table(key: str, table: GapTable) -> None:
+    """Write the table under a temporary name and rename it into place, so that a reader (in
+    any process) sees the whole file or none; two writers of one key write the same bytes.
+    A cache that cannot be written is skipped: the table is only slower to get next time."""
+    folder = table_cache_dir()
+    if folder is None:
+        return
+    tmp = None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=folder)
+        with os.fdopen(fd, "wb") as f:
+            np.save(f, np.stack([table.gap_m, table.paint_unit, table.other_unit]))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, folder / f"{key}.npy")
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
 
 
 def _build_table(rig: Rig, params: PhotoreflectorParams) -> GapTable:
-    """Cast rays at every gap of the grid, once for the paint and once for the other parts."""
+    """Cast rays at every gap of the grid, once: each ray's return at unit reflectance, summed
+    over the rays that hit the paint and over those that hit anything else."""
     saved_q = rig.data.qpos.copy()
     caster = _RayCaster(params)
-    gaps = np.arange(0.0, params.table_max_gap_m + params.table_step_m / 2, params.table_step_m)
+    gaps = _grid(params)
+    unit = np.ones(rig.model.ngeom)
+    out = np.zeros((2, gaps.size))
+    for k, g in enumerate(gaps):
+        rig.place(plant_x_m=0.0, gap_m=float(g))
+        hits = caster.cast(rig, unit)
+        paint = hits.geom == rig.hemisphere_geom
+        out[0, k] = np.where(paint, hits.power, 0.0).sum()
+        out[1, k] = np.where(paint, 0.0, hits.power).sum()
+    rig.data.qpos[:] = saved_q
+    mujoco.mj_forward(rig.model, rig.data)
+    return GapTable(gaps, out[0], out[1])
+
+
+def build_table_two_casts(rig: Rig, params: PhotoreflectorParams) -> GapTable:
+    """The plain form of `_build_table`: one cast with the paint alone reflecting, one with
+    everything else (twice the rays; the reference the single cast is tested against)."""
+    saved_q = rig.data.qpos.copy()
+    caster = _RayCaster(params)
+    gaps = _grid(params)
     paint = np.zeros(rig.model.ngeom)
     paint[rig.hemisphere_geom] = 1.0
     out = np.zeros((2, gaps.size))
