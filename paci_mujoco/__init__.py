@@ -1,8 +1,89 @@
-"""MuJoCo testbed of the PACIC/PACAC dual linear stage rig (Arita et al.)."""
+"""MuJoCo testbed of the PACIC/PACAC dual linear stage rig (Arita et al.).
 
+The public Python API (see the README's "Python API" section)::
+
+    import paci_mujoco as pm
+
+    sc = pm.load_scenario("table3_position_mode")          # a path or a shipped name
+    sim = pm.Simulation(sc, seed=100, controller=my_controller)  # optional replacements
+    result = sim.run()                                     # a SimResult
+    print(pm.trial_metrics(result).peak_force_N)
+    pm.write_mcap("run.mcap", result)
+    pm.save_rerun("run.rrd", result)
+
+Names are imported on first use, so ``import paci_mujoco`` stays light.
+"""
+
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
 
 try:
     __version__ = version("paci-mujoco")
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
+
+# public name -> (module, attribute)
+_EXPORTS = {
+    # scenarios
+    "Scenario": ("paci_mujoco.scenario", "Scenario"),
+    "load_scenario": ("paci_mujoco.scenario", "load_scenario"),
+    "scenario_from_dict": ("paci_mujoco.scenario", "scenario_from_dict"),
+    "list_scenarios": ("paci_mujoco.paths", "list_scenarios"),
+    "find_scenario": ("paci_mujoco.paths", "find_scenario"),
+    # simulating
+    "Simulation": ("paci_mujoco.sim", "Simulation"),
+    "SimResult": ("paci_mujoco.result", "SimResult"),
+    "trial_metrics": ("paci_mujoco.api", "trial_metrics"),
+    "TrialMetrics": ("paci_mujoco.analysis.metrics", "TrialMetrics"),
+    # controllers and their contract
+    "Controller": ("paci_mujoco.control.base", "Controller"),
+    "Observation": ("paci_mujoco.control.base", "Observation"),
+    "Command": ("paci_mujoco.control.base", "Command"),
+    "DriverMode": ("paci_mujoco.control.modes", "DriverMode"),
+    "ControllerError": ("paci_mujoco.control.base", "ControllerError"),
+    "build_controller": ("paci_mujoco.control.chain", "build_controller"),
+    "ViscousVirtualForce": ("paci_mujoco.control.virtual_force", "ViscousVirtualForce"),
+    "ElasticVirtualForce": ("paci_mujoco.control.virtual_force", "ElasticVirtualForce"),
+    "PluginError": ("paci_mujoco.plugins", "PluginError"),
+    # paints
+    "Paint": ("paci_mujoco.materials", "Paint"),
+    # recordings
+    "write_mcap": ("paci_mujoco.record.mcap_log", "write_mcap"),
+    "read_mcap": ("paci_mujoco.record.mcap_log", "read_mcap"),
+    "save_rerun": ("paci_mujoco.api", "save_rerun"),
+    "UserError": ("paci_mujoco.errors", "UserError"),
+}
+
+__all__ = ["__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module, attr = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'paci_mujoco' has no attribute {name!r}") from None
+    value = getattr(import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs
+    from paci_mujoco.analysis.metrics import TrialMetrics
+    from paci_mujoco.api import save_rerun, trial_metrics
+    from paci_mujoco.control.base import Command, Controller, ControllerError, Observation
+    from paci_mujoco.control.chain import build_controller
+    from paci_mujoco.control.modes import DriverMode
+    from paci_mujoco.control.virtual_force import ElasticVirtualForce, ViscousVirtualForce
+    from paci_mujoco.errors import UserError
+    from paci_mujoco.materials import Paint
+    from paci_mujoco.paths import find_scenario, list_scenarios
+    from paci_mujoco.plugins import PluginError
+    from paci_mujoco.record.mcap_log import read_mcap, write_mcap
+    from paci_mujoco.result import SimResult
+    from paci_mujoco.scenario import Scenario, load_scenario, scenario_from_dict
+    from paci_mujoco.sim import Simulation

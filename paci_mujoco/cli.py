@@ -268,6 +268,21 @@ def cmd_residual_study(a) -> int:
     return 0
 
 
+def cmd_scenarios(a) -> int:
+    from paci_mujoco.paths import SCENARIO_DIR, list_scenarios
+
+    found = list_scenarios()
+    if a.json:
+        print(json.dumps({"folder": str(SCENARIO_DIR), "scenarios": found}))
+        return 0
+    width = max(map(len, found), default=0)
+    for name, desc in found.items():
+        short = desc if len(desc) <= 100 - width else desc[:97 - width].rstrip() + "..."
+        print(f"{name:<{width}}  {short}")
+    print(f"({len(found)} scenarios in {SCENARIO_DIR}; run one by name: paci-mujoco run NAME)")
+    return 0
+
+
 def cmd_bench(a) -> int:
     from paci_mujoco.bench import run_bench
 
@@ -297,8 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=_version_line(),
                    help="print the version (and MuJoCo's, Rerun's, NumPy's) and exit")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
-    r = sub.add_parser("run", help="run a scenario file")
-    r.add_argument("scenario")
+    r = sub.add_parser("run", help="run a scenario file (or a shipped scenario by name)")
+    r.add_argument("scenario", help="a scenario file, or the name of a shipped one (see "
+                   "`paci-mujoco scenarios`)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     r.add_argument("--trials", type=int)
     r.add_argument("--seed", type=int)
@@ -347,6 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out/residual_study")
     r.set_defaults(func=cmd_residual_study)
 
+    r = sub.add_parser("scenarios", help="list the shipped scenarios (run them by name)")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_scenarios)
     r = sub.add_parser("bench", help="closed loop against bare MuJoCo")
     r.add_argument("--repeats", type=int, default=5)
     r.add_argument("--json", action="store_true")

@@ -34,6 +34,7 @@ class ObstacleSpec:
     contact_threshold_N: float = 0.3  # force that makes the driver switch to force mode
     force_after_contact_N: float = 0.0
     nir_reflectance: float | None = None  # the paint's 940 nm reflectance; None: calibrated
+    paint: dict | None = None  # a paint of the scenario's own: {name, rgba, nir_reflectance}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,8 +173,11 @@ def _build(cls, section: dict, where: str, name: str, defaults=None):
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Read, override and validate a scenario file. Raises UserError naming file and key."""
-    path = Path(path)
+    """Read, override and validate a scenario file (a path, or the name of a shipped scenario
+    such as "table3_position_mode"). Raises UserError naming file and key."""
+    from paci_mujoco.paths import find_scenario
+
+    path = find_scenario(path)
     where = str(path)
     if not path.is_file():
         raise UserError(f"{where}: no such scenario file")
@@ -192,7 +196,7 @@ def scenario_from_dict(raw: dict, *, where: str, overrides: dict[str, Any]) -> S
     top = raw.get("scenario", {})
     check_known(top, _SCENARIO_KEYS, where, "scenario")
     cal = load_calibration()
-    obstacle = _build(ObstacleSpec, raw.get("obstacle", {}), where, "obstacle")
+    obstacle = _obstacle(raw.get("obstacle", {}), where)
     plant = _build(PlantSpec, raw.get("plant", {}), where, "plant")
     sensor = _build(SensorSpec, raw.get("sensor", {}), where, "sensor", cal.sensor_spec())
     rig = _build(RigParams, raw.get("rig", {}), where, "rig", cal.rig_params())
@@ -208,6 +212,22 @@ def scenario_from_dict(raw: dict, *, where: str, overrides: dict[str, Any]) -> S
         model=_model_path(top.get("model"), where))
     validate(sc, where)
     return sc
+
+
+def _obstacle(section: Any, where: str) -> ObstacleSpec:
+    """[obstacle]. A `paint` table (materials.paint_from_spec) declares a paint of the
+    scenario's own beside the eight paper paints; `color` picks the one worn, and defaults to
+    the declared paint when the table gives no `color`."""
+    from paci_mujoco.materials import paint_from_spec
+
+    if not isinstance(section, dict) or "paint" not in section:
+        return _build(ObstacleSpec, section, where, "obstacle")
+    section = dict(section)
+    spec = section.pop("paint")
+    p = paint_from_spec(spec, where)
+    section.setdefault("color", p.name)
+    base = _build(ObstacleSpec, section, where, "obstacle")
+    return dataclasses.replace(base, paint=dict(spec))
 
 
 def _model_path(value: Any, where: str) -> str:
@@ -229,8 +249,10 @@ def validate(sc: Scenario, where: str) -> None:
 
     if sc.situation not in SITUATIONS:
         raise bad("scenario.situation", "one of a, b, c, d", sc.situation)
-    if sc.obstacle.color.lower() not in COLOR_NAMES:
-        raise bad("obstacle.color", "one of " + ", ".join(COLOR_NAMES), sc.obstacle.color)
+    declared = () if sc.obstacle.paint is None else (str(sc.obstacle.paint["name"]).lower(),)
+    if sc.obstacle.color.lower() not in (*COLOR_NAMES, *declared):
+        raise bad("obstacle.color", "one of " + ", ".join((*COLOR_NAMES, *declared)),
+                  sc.obstacle.color)
     nir = sc.obstacle.nir_reflectance
     if nir is not None and not 0.0 <= nir <= 1.0:
         raise bad("obstacle.nir_reflectance", "in [0, 1] (or left out: the calibrated value)", nir)
@@ -271,8 +293,9 @@ def validate(sc: Scenario, where: str) -> None:
     except UserError as e:
         raise UserError(f"{where}: {e}") from None
     try:
-        from paci_mujoco.sim import build_controller_from_spec
+        from paci_mujoco.sim import build_controller_from_spec, build_virtual_force_from_spec
 
         build_controller_from_spec(sc)
+        build_virtual_force_from_spec(sc)
     except (ValueError, KeyError, TypeError) as e:
         raise UserError(f"{where}: [controller]: {e}") from None

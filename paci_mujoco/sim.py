@@ -30,14 +30,14 @@ from paci_mujoco.control.modes import DriverMode
 from paci_mujoco.control.trajectory import Constant, MinimumJerk
 from paci_mujoco.control.virtual_force import ViscousVirtualForce
 from paci_mujoco.drivers import MotorDriver
-from paci_mujoco.materials import paint as make_paint
+from paci_mujoco.materials import obstacle_paint
 from paci_mujoco.result import SimResult
 from paci_mujoco.rig import Rig
 from paci_mujoco.scenario import Scenario
 from paci_mujoco.sensors.chain import SensorChainParams, build_chain
 from paci_mujoco.sensors.photoreflector import Photoreflector
 
-_CONTROLLER_ONLY_KEYS = ("gp", "saturation_N")
+_CONTROLLER_ONLY_KEYS = ("gp", "saturation_N", "virtual_force")
 
 
 class VirtualForce(Protocol):
@@ -79,7 +79,30 @@ def build_controller_from_spec(sc: Scenario):
     cfg = {k: v for k, v in sc.controller.items() if k not in _CONTROLLER_ONLY_KEYS}
     if not cfg:
         cfg = {"type": "position"}
-    return build_controller(cfg)
+    return build_controller(cfg, base_dir=scenario_folder(sc))
+
+
+def scenario_folder(sc: Scenario) -> Path | None:
+    """The scenario file's folder (where plug-in modules are looked for first), if it has one."""
+    p = Path(sc.path)
+    return p.resolve().parent if p.is_file() else None
+
+
+def build_virtual_force_from_spec(sc: Scenario, dt_s: float | None = None):
+    """The scenario's virtual-force law: Eq. (3)'s viscous force, or the plug-in of
+    `controller.virtual_force` (see paci_mujoco.plugins)."""
+    dt_s = 1.0 / sc.control_rate_hz if dt_s is None else dt_s
+    spec = sc.controller.get("virtual_force")
+    if spec is None:
+        return ViscousVirtualForce(sc.gp, facing=sc.facing, dt_s=dt_s,
+                                   xi_floor_V=sc.detection_floor_V,
+                                   saturation_N=sc.sensor.saturation_N)
+    from paci_mujoco.plugins import build_plugin_virtual_force
+
+    return build_plugin_virtual_force(
+        spec, base_dir=scenario_folder(sc),
+        context={"facing": sc.facing, "dt_s": dt_s, "xi_floor_V": sc.detection_floor_V,
+                 "gp_N_s": sc.gp})
 
 
 def trajectory_of(sc: Scenario):
@@ -132,10 +155,7 @@ class Simulation:
         self.seed = sc.seed + trial if seed is None else seed
         cal = load_calibration()
         self.calibration = cal
-        self.paint = make_paint(sc.obstacle.color, cal.nir_reflectance)
-        if sc.obstacle.nir_reflectance is not None:  # the scenario's own paint
-            self.paint = dataclasses.replace(self.paint,
-                                             nir_reflectance=sc.obstacle.nir_reflectance)
+        self.paint = obstacle_paint(sc.obstacle, cal.nir_reflectance)
         # The reference loop (a Python callback at every physics step) is the plain form the
         # history loop is tested against; the per-step ray cast needs it too.
         self.reference_loop = bool(reference_loop or reference_sensor)
@@ -161,9 +181,8 @@ class Simulation:
         self.chain = build_chain(chain_params, plate_and_dark_V=self.pr.offset_V,
                                  rng=np.random.default_rng([self.seed, 1]), ideal=s_.ideal,
                                  block_len=self.spt, fast_filter=not reference_sensor)
-        self.vf = virtual_force if virtual_force is not None else ViscousVirtualForce(
-            sc.gp, facing=self.s, dt_s=self.period, xi_floor_V=sc.detection_floor_V,
-            saturation_N=s_.saturation_N)
+        self.vf = (virtual_force if virtual_force is not None
+                   else build_virtual_force_from_spec(sc, self.period))
         self.controller = controller if controller is not None else build_controller_from_spec(sc)
         self.sensor_law = sensor_law if sensor_law is not None else self.pr
         self.trajectory = trajectory_of(sc)

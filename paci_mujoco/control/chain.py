@@ -53,6 +53,10 @@ D_a1, K_a1``; ``M_a2, omega_a2, zeta_a2 | D_a2, K_a2``; optional ``track`` (defa
 Baselines (see `paci_mujoco.control.baselines`): ``"position"``, ``"contact_impedance"``,
 ``"sato"``, ``"guadarrama"``.
 
+``type = "python"`` (a plug-in, see `paci_mujoco.plugins`): ``class = "module:Name"`` or a name
+registered in entry-point group ``paci_mujoco.controllers``; every other key (but ``dt_s`` and
+``gp``) is a keyword argument of the class.
+
 Example::
 
     [controller]
@@ -495,11 +499,16 @@ CONTROLLER_TYPES = (
     "contact_impedance",
     "sato",
     "guadarrama",
+    "python",
 )
 
 
-def build_controller(cfg: Mapping[str, Any]) -> Any:
+def build_controller(cfg: Mapping[str, Any], *, base_dir: Any = None) -> Any:
     """Build a controller from a plain dict (a TOML table); the schema is in the module docstring.
+
+    ``type = "python"`` builds a plug-in (``class = "module:Name"`` and its keyword arguments,
+    see `paci_mujoco.plugins`); its module is imported from ``base_dir`` first (the scenario
+    file's folder), then from ``sys.path``.
 
     Raises
     ------
@@ -513,6 +522,10 @@ def build_controller(cfg: Mapping[str, Any]) -> Any:
         "controller", "type", _require("controller", cfg, "type"), CONTROLLER_TYPES
     )
     dt_s = _common(cfg)
+    if ctype == "python":  # a plug-in: see paci_mujoco.plugins
+        from paci_mujoco.plugins import build_plugin_controller
+
+        return build_plugin_controller(cfg, base_dir=base_dir)
     if ctype == "chain":
         return _parse_chain(cfg, dt_s)
     if ctype in ("pacic", "fujiki"):
