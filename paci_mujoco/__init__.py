@@ -55,7 +55,32 @@ _EXPORTS = {
     "UserError": ("paci_mujoco.errors", "UserError"),
 }
 
-__all__ = ["__version__", *sorted(_EXPORTS)]
+__all__ = [
+    "Command",
+    "Controller",
+    "ControllerError",
+    "DriverMode",
+    "ElasticVirtualForce",
+    "Observation",
+    "Paint",
+    "PluginError",
+    "Scenario",
+    "SimResult",
+    "Simulation",
+    "TrialMetrics",
+    "UserError",
+    "ViscousVirtualForce",
+    "__version__",
+    "build_controller",
+    "find_scenario",
+    "list_scenarios",
+    "load_scenario",
+    "read_mcap",
+    "save_rerun",
+    "scenario_from_dict",
+    "trial_metrics",
+    "write_mcap",
+]
 
 
 def __getattr__(name: str) -> Any:
