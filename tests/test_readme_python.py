@@ -1,0 +1,30 @@
+"""The README's Python examples (the "Python API" and Gymnasium sections) run as written."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+
+
+def test_there_are_python_examples():
+    assert len(BLOCKS) >= 2
+
+
+@pytest.mark.parametrize("i", range(len(BLOCKS)))
+def test_readme_python_block_runs(i, tmp_path, monkeypatch, capsys):
+    if "gymnasium" in BLOCKS[i]:
+        pytest.importorskip("gymnasium")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(BLOCKS[i], f"README.md python block {i}", "exec"), {"__name__": "__readme__"})
+    out = capsys.readouterr().out
+    assert "peak" in out
+    if "write_mcap" in BLOCKS[i]:
+        import paci_mujoco as pm
+
+        assert pm.read_mcap(tmp_path / "pd_hold.mcap").meta["complete"]
+        assert (tmp_path / "pd_hold.rrd").stat().st_size > 0
+    if "info['peak_force_N']" in BLOCKS[i]:
+        assert "peak 3.705 N" in out  # the README's claim, equal to `run`'s peak for seed 100
