@@ -4,8 +4,12 @@ Topics (log and publish time = simulated time in ns):
 
 - `/rig/joints` (foxglove.JointStates, 10 kHz): "plant_x" and "obstacle_x" with position,
   velocity and effort; "attachment_x" with position only.
-- `/rig/transforms` (foxglove.FrameTransforms, 1 kHz: every 10th measurement): each body of
-  `meta["scene"]` in frame "world".
+- `/rig/transforms` (foxglove.FrameTransforms, 1 kHz: every 10th measurement): each moving
+  body of `meta["scene"]` (every body but "world") as a child of frame "world".
+- `/rig/scene` (foxglove.SceneUpdate, once at time 0): the rig's geometry, each body's shapes
+  in its own frame (record/foxglove_scene.py), so Foxglove's 3D panel draws the rig moving.
+- `/sensor/rays/scene` (foxglove.SceneUpdate): the photoreflector's rays as lines, only when
+  the result has rays.
 - `/measurement/contact_force` (paci_mujoco.ContactForce, 10 kHz): `force_N`, `gap_m`.
 - `/sensor/proximity` (paci_mujoco.Proximity, 10 kHz): `raw_V`, `measured_V`, `filtered_V`.
 - `/control/state` (paci_mujoco.ControlState, 1 kHz): controller signals, driver modes, contact
@@ -41,6 +45,7 @@ from mcap_protobuf.writer import Writer
 
 from paci_mujoco.control.modes import DriverMode
 from paci_mujoco.errors import UserError
+from paci_mujoco.record import foxglove_scene
 from paci_mujoco.record.schemas import message_classes
 from paci_mujoco.result import CTRL_CHANNELS, MEAS_CHANNELS, SimResult
 
@@ -57,6 +62,8 @@ TOPIC_RAYS = "/sensor/rays"
 TOPIC_RAY_GEOMETRY = "/sensor/rays/geometry"
 TOPIC_MEAS_EXTRA = "/measurement/extra"
 TOPIC_CTRL_EXTRA = "/control/extra"
+TOPIC_SCENE = "/rig/scene"
+TOPIC_RAY_SCENE = "/sensor/rays/scene"
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _UMASK = os.umask(0o022)  # read once, at import, while nothing else runs
@@ -222,6 +229,8 @@ class _TopicWriters:
         self.transforms = FrameTransforms()
         self.body_x = []
         for name, body in _bodies(result.meta, result.meas).items():
+            if name == _WORLD:  # the fixed parts: drawn in "world" itself, not a child of it
+                continue
             tf = self.transforms.transforms.add(parent_frame_id=_WORLD, child_frame_id=name)
             tf.rotation.w = 1.0
             origin = [float(c) for c in body.get("origin_m", (0.0, 0.0, 0.0))]
@@ -229,6 +238,10 @@ class _TopicWriters:
             channel = body.get("x_channel")
             self.body_x.append((origin[0], self.meas[channel] if channel else None))
 
+        scene_bodies = (result.meta.get("scene") or {}).get("bodies") or {}
+        self.scene = foxglove_scene.scene_update(result.meta) if scene_bodies else None
+        plant = scene_bodies.get("plant_table")
+        self.plant_origin = None if plant is None else plant.get("origin_m", (0.0, 0.0, 0.0))
         self.rays = None
         if result.rays is not None:
             self.rays = {k: np.asarray(v) for k, v in result.rays.items()}
@@ -293,7 +306,9 @@ class _TopicWriters:
             self._extra(TOPIC_CTRL_EXTRA, ctrl, self.ctrl_extra, k, ns)
 
     def ray_geometry_once(self) -> None:
-        """The fixed ray geometry, first in the file (time 0)."""
+        """The fixed ray geometry and the rig's 3D scene, first in the file (time 0)."""
+        if self.scene is not None:
+            self.w.write_message(TOPIC_SCENE, self.scene, log_time=0, publish_time=0)
         if self.rays is not None:
             self.w.write_message(TOPIC_RAY_GEOMETRY, self.ray_geometry, log_time=0, publish_time=0)
 
@@ -306,6 +321,9 @@ class _TopicWriters:
         msg.dist_m.extend(self.rays["dist_m"][r].astype(np.float64).tolist())
         msg.intensity.extend(self.rays["intensity"][r].astype(np.float64).tolist())
         self.w.write_message(TOPIC_RAYS, msg, log_time=ns, publish_time=ns)
+        if self.plant_origin is not None:
+            lines = foxglove_scene.ray_update(self.rays, r, self.plant_origin, ns)
+            self.w.write_message(TOPIC_RAY_SCENE, lines, log_time=ns, publish_time=ns)
 
     def _extra(self, topic: str, source: dict, names: list[str], i: int, ns: int) -> None:
         msg = self.channels
