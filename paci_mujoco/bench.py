@@ -1,9 +1,21 @@
-"""`paci-mujoco bench`: the closed loop against bare MuJoCo, in one process.
+"""`paci-mujoco bench`: the closed loop against bare MuJoCo, interleaved, by CPU time.
 
-Bare MuJoCo is `mj_step(model, data, nstep=N)` on the same rig in the same initial state, with
-no callback, no Python in the loop and no controller. The closed loop is `Simulation.run()` of
-PACIC on the emulated photoreflector with the 10 kHz measurement (Table IV's scenario, before
-contact). Each figure is the median over `repeats` runs; ratios are closed / bare.
+The scenario is Table IV's PACIC run (situation (c), White, G_p = 0.8, obstacle at -0.3 m/s, 1 s
+with the impact). Each round times, one after the other, on freshly built rigs:
+
+- **bare**: `mj_step` on the same model from the same initial state, replaying the closed
+  loop's own trajectory: every tick's actuator controls and servo gains (the drivers' modes),
+  recorded once from an untimed run, set between `mj_step(model, data, nstep=10)` calls. No
+  callback, no controller, no sensing: the physics of the same motion, contact included.
+- **closed loop**: `Simulation.run()`.
+- **with MCAP**: `run()` and `write_mcap` of the result.
+- **with Rerun**: `run()` and the whole trial logged to an .rrd file.
+
+Every figure is CPU time of this process (`time.process_time`, all its threads), so other load
+on the machine changes it less than wall time. The rounds are interleaved so that drift (other
+load, frequency changes) hits every variant alike. Ratios are bare time / variant time within
+each round (steps per second of the variant over bare); the report gives the median over the
+rounds with the minimum and maximum.
 """
 
 from __future__ import annotations
@@ -12,37 +24,78 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
+import numpy as np
 
 SCENARIO = "table4_pacic.toml"
 
 
-def _scenario(duration_s: float):
+def _scenario(duration_s: float | None = None):
     from paci_mujoco.experiments import SCENARIO_DIR
     from paci_mujoco.scenario import load_scenario
 
-    return load_scenario(SCENARIO_DIR / SCENARIO, {"scenario.duration_s": duration_s})
+    over = {} if duration_s is None else {"scenario.duration_s": duration_s}
+    return load_scenario(SCENARIO_DIR / SCENARIO, over)
 
 
-def bare_steps_per_s(duration_s: float = 0.5) -> float:
+def record_trajectory(sc) -> dict[str, Any]:
+    """One untimed closed-loop run: per tick, the controls and the servos' gains and biases as
+    the loop left them (they hold for the tick's steps)."""
     from paci_mujoco.sim import Simulation
 
-    sim = Simulation(_scenario(duration_s))
-    sim.rig.place(plant_x_m=0.0, gap_m=sim.start_gap_m)
+    sim = Simulation(sc)
     m, d = sim.rig.model, sim.rig.data
-    t = time.perf_counter()
-    mujoco.mj_step(m, d, nstep=sim.n_steps)
-    return sim.n_steps / (time.perf_counter() - t)
+    servos = [sim.plant_driver.servo, sim.obstacle_driver.servo]
+    ctrl, gain, bias = [], [], []
+    sim.start()
+    while not sim.done:
+        sim.advance(1)  # the tick sets them in its first step; they hold for the others
+        ctrl.append(d.ctrl.copy())
+        gain.append(m.actuator_gainprm[servos, 0].copy())
+        bias.append(m.actuator_biasprm[servos, :3].copy())
+    sim.finish()
+    return {"ctrl": np.array(ctrl), "gain": np.array(gain), "bias": np.array(bias),
+            "servos": servos, "n_steps": sim.n_steps, "spt": sim.spt,
+            "final_qpos": d.qpos.copy()}
 
 
-def closed_loop_steps_per_s(duration_s: float = 0.5, record: str | None = None) -> float:
-    """`record`: None, "mcap" (write the log) or "rerun" (save an .rrd)."""
+def _bare_s(sc, traj: dict[str, Any]) -> float:
+    """CPU seconds of the replayed trajectory on bare MuJoCo."""
+    return replay(sc, traj)[0]
+
+
+def replay(sc, traj: dict[str, Any]) -> tuple[float, np.ndarray]:
+    """Bare MuJoCo along the recorded trajectory: (CPU seconds, final qpos)."""
     from paci_mujoco.sim import Simulation
 
-    sim = Simulation(_scenario(duration_s))
+    sim = Simulation(sc)
+    sim.start()  # the same initial state (placement, cruising obstacle)
+    m, d = sim.rig.model, sim.rig.data
+    servos, spt, n = traj["servos"], traj["spt"], traj["n_steps"]
+    ctrl, gain, bias = traj["ctrl"], traj["gain"], traj["bias"]
+    changed = np.ones(len(ctrl), bool)
+    changed[1:] = np.any(gain[1:] != gain[:-1], axis=1) | np.any(
+        (bias[1:] != bias[:-1]).reshape(len(ctrl) - 1, -1), axis=1)
+    step, dctrl = mujoco.mj_step, d.ctrl
+    t0 = time.process_time()
+    for k in range(len(ctrl)):
+        if changed[k]:
+            m.actuator_gainprm[servos, 0] = gain[k]
+            m.actuator_biasprm[servos, :3] = bias[k]
+        dctrl[:] = ctrl[k]
+        step(m, d, nstep=min(spt, n - k * spt))
+    return time.process_time() - t0, d.qpos.copy()
+
+
+def _closed_s(sc, record: str | None = None) -> float:
+    """CPU seconds of `run()` (and of writing the log, for `record` "mcap" or "rerun")."""
+    from paci_mujoco.sim import Simulation
+
+    sim = Simulation(sc)
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
+        t0 = time.process_time()
         r = sim.run()
         if record == "mcap":
             from paci_mujoco.record.mcap_log import write_mcap
@@ -54,15 +107,12 @@ def closed_loop_steps_per_s(duration_s: float = 0.5, record: str | None = None) 
             rec = open_stream("save", Path(tmp) / "bench.rrd")
             log_to_rerun(r, rec)
             rec.flush()
-        elapsed = time.perf_counter() - t
-    return sim.n_steps / elapsed
+        return time.process_time() - t0
 
 
 def sensor_costs_us(n: int = 2000) -> dict:
     """Cost of one control tick's sensor update: the fast path (tabulated rays for the tick's
     10 samples, the signal chain, f_p) and the reference path (a fresh cast of every ray)."""
-    import numpy as np
-
     from paci_mujoco.sim import Simulation
 
     sim = Simulation(_scenario(0.01))
@@ -80,29 +130,58 @@ def sensor_costs_us(n: int = 2000) -> dict:
     for name, f, reps in (("sensor_update_us", fast, n), ("sensor_raycast_us", cast, n // 20)):
         samples = []
         for _ in range(5):
-            t = time.perf_counter()
+            t = time.process_time()
             for _ in range(reps):
                 f()
-            samples.append((time.perf_counter() - t) / reps * 1e6)
+            samples.append((time.process_time() - t) / reps * 1e6)
         out[name] = statistics.median(samples)
     return out
 
 
-def run_bench(repeats: int = 5, duration_s: float = 0.5) -> dict:
-    def med(f, *a):
-        return statistics.median(f(*a) for _ in range(repeats))
+def _spread(prefix: str, values: list[float]) -> dict[str, float]:
+    return {prefix: statistics.median(values), f"{prefix}_min": min(values),
+            f"{prefix}_max": max(values)}
 
-    bare = med(bare_steps_per_s, duration_s)
-    closed = med(closed_loop_steps_per_s, duration_s)
-    out = {"bare_steps_per_s": bare, "closed_loop_steps_per_s": closed, "ratio": closed / bare}
-    for key, what in (("with_mcap_ratio", "mcap"), ("with_rerun_ratio", "rerun")):
+
+def run_bench(repeats: int = 5, duration_s: float | None = None, *, rerun: bool = True,
+              sensor_costs: bool = True) -> dict:
+    """`repeats` interleaved rounds; medians with min and max (see the module doc)."""
+    sc = _scenario(duration_s)
+    traj = record_trajectory(sc)
+    n = traj["n_steps"]
+    variants: list[tuple[str, str | None]] = [("closed", None), ("mcap", "mcap")]
+    if rerun:
         try:
-            out[key] = med(closed_loop_steps_per_s, duration_s, what) / bare
+            import rerun  # noqa: F401
+
+            variants.append(("rerun", "rerun"))
         except ImportError:
+            pass
+    times: dict[str, list[float]] = {"bare": []} | {k: [] for k, _ in variants}
+    for r in range(repeats):
+        order = [("bare", None)] + variants
+        if r % 2:  # alternate the order: neither variant always runs first
+            order = order[::-1]
+        for name, record in order:
+            times[name].append(_bare_s(sc, traj) if name == "bare" else _closed_s(sc, record))
+    bare = [n / t for t in times["bare"]]
+    closed = [n / t for t in times["closed"]]
+    out: dict[str, Any] = {}
+    out |= _spread("bare_steps_per_s", bare)
+    out |= _spread("closed_loop_steps_per_s", closed)
+    out |= _spread("ratio", [b / c for b, c in zip(times["bare"], times["closed"], strict=True)])
+    for key, name in (("with_mcap_ratio", "mcap"), ("with_rerun_ratio", "rerun")):
+        if name in times:
+            out |= _spread(key, [b / c for b, c in zip(times["bare"], times[name], strict=True)])
+        else:
             out[key] = float("nan")
-    timestep_s = 1e-4
-    out["realtime_factor"] = closed * timestep_s
-    out["physics_step_us"] = 1e6 / bare
-    out.update(sensor_costs_us())
+    out |= _spread("mcap_cpu_overhead", [m / c - 1 for m, c in zip(times["mcap"],
+                                                                    times["closed"], strict=True)])
+    timestep_s = float(sc.rig.timestep_s)
+    out |= _spread("realtime_factor", [s * timestep_s for s in closed])
+    out["physics_step_us"] = 1e6 / out["bare_steps_per_s"]
+    if sensor_costs:
+        out.update(sensor_costs_us())
     out["repeats"] = repeats
+    out["simulated_s"] = n * timestep_s
     return out

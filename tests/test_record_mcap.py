@@ -155,19 +155,21 @@ def test_failed_write_leaves_the_existing_file_alone(tmp_path, monkeypatch):
     write_mcap(target, make_result(0.1))
     good = target.read_bytes()
 
+    from paci_mujoco.record import mcap_bulk
+
     calls = {"n": 0}
-    original = mcap_log.Writer.write_message
+    original = mcap_bulk._Out.write  # every write of the (bulk-encoded) file goes through it
 
     def failing(self, *args, **kwargs):
         calls["n"] += 1
-        if calls["n"] > 500:
+        if calls["n"] > 3:
             raise OSError(28, "No space left on device")
         return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(mcap_log.Writer, "write_message", failing)
+    monkeypatch.setattr(mcap_bulk._Out, "write", failing)
     with pytest.raises(OSError, match="No space"):
         write_mcap(target, make_result(0.3))
-    assert calls["n"] > 500  # it failed midway, with part of the file written
+    assert calls["n"] > 3  # it failed midway, with part of the file written
     assert target.read_bytes() == good
     assert _leftovers(tmp_path) == []
 

@@ -344,6 +344,34 @@ def _events(streams: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _write(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
+    """The whole file, encoded in bulk (`mcap_bulk`): the bytes of `_write_reference`."""
+    from paci_mujoco.record.mcap_bulk import encode_result, write_mcap_bulk
+
+    _lengths_agree(result.meas, "meas")
+    _lengths_agree(result.ctrl, "ctrl")
+    _check_codes(result.ctrl)
+    std_ctrl = set(CTRL_CHANNELS) | {
+        f"part{p}_{f}" for p in range(_n_parts(result.ctrl)) for f in _PART_FIELDS
+    }
+    meas_extra = [k for k in result.meas if k not in MEAS_CHANNELS]
+    ctrl_extra = [k for k in result.ctrl if k not in std_ctrl]
+    if result.rays is not None:
+        missing = [k for k in _RAY_KEYS if k not in result.rays]
+        if missing:
+            raise ValueError(f"rays lack {missing}")
+    topics, order = encode_result(result, meas_extra, ctrl_extra)
+    write_mcap_bulk(
+        f, topics, order,
+        metadata=[(METADATA_NAME, _metadata(result, meas_extra, ctrl_extra))],
+        attachments=[(name, _MEDIA_TYPES.get(Path(name).suffix.lower(),
+                                             "application/octet-stream"), bytes(data))
+                     for name, data in attachments.items()],
+    )
+
+
+def _write_reference(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
+    """The file written message by message through `mcap_protobuf`'s Writer: the plain form
+    the bulk encoder is tested against, byte for byte."""
     n_meas = _lengths_agree(result.meas, "meas")
     _lengths_agree(result.ctrl, "ctrl")
     _check_codes(result.ctrl)
