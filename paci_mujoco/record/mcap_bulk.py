@@ -518,6 +518,8 @@ def encode_result(result: Any, meas_extra: list[str], ctrl_extra: list[str]
     tf_cls = FrameTransforms().transforms.add().__class__
     ts_tf = timestamp_segments(_field(tf_cls, "timestamp"), tf_ns)
     for name, body in L._bodies(result.meta, result.meas).items():
+        if name == L._WORLD:  # the fixed parts are drawn in "world" itself
+            continue
         t = Segments(tf_index.size)
         t.extend(ts_tf)
         t.string(_field(tf_cls, "parent_frame_id"), L._WORLD)
@@ -567,30 +569,50 @@ def encode_result(result: Any, meas_extra: list[str], ctrl_extra: list[str]
     t_prox = add(L.TOPIC_PROXIMITY, cls["Proximity"], prox, meas_ns)
     t_tf = add(L.TOPIC_TRANSFORMS, FrameTransforms, tfs, tf_ns)
 
-    # The rare topics (ray geometry and returns at 50 Hz, extra channels) by the reference code.
+    # The rare topics (the 3D scene once, ray geometry, ray returns and their scene at 50 Hz,
+    # extra channels) by the reference code itself.
     rare = _Capture()
     ref = L._TopicWriters(rare, result, meas_extra, ctrl_extra) \
         if (result.rays is not None or meas_extra or ctrl_extra) else None
-    t_geom = t_rays = t_mx = t_cx = -1
+    head: list[int] = []  # the messages at time 0, before the events
+    t_rays = t_ray_scene = t_mx = t_cx = -1
     ray_ns = np.zeros(0, np.int64)
+    scene_bodies = (result.meta.get("scene") or {}).get("bodies") or {}
+    if scene_bodies:
+        from paci_mujoco.record import foxglove_scene
+
+        scene = foxglove_scene.scene_update(result.meta)
+        head.append(len(topics))
+        topics.append(_from_list(L.TOPIC_SCENE, type(scene), [scene.SerializeToString()],
+                                 np.zeros(1, np.int64)))
     if result.rays is not None:
         ref.ray_geometry_once()
-        t_geom = len(topics)
+        head.append(len(topics))
         topics.append(_from_list(L.TOPIC_RAY_GEOMETRY, cls["RayGeometry"],
                                  rare.out[L.TOPIC_RAY_GEOMETRY], np.zeros(1, np.int64)))
         ray_ns = L._ns(result.rays["t_s"], "rays['t_s']")
+        rare_writer = _Capture()  # the ray samples alone (ray_geometry_once wrote the scene)
+        ref.w = rare_writer
         for r, ns_r in enumerate(ray_ns.tolist()):
             ref.ray_sample(r, ns_r)
         t_rays = len(topics)
         topics.append(_from_list(L.TOPIC_RAYS, cls["RayReturns"],
-                                 rare.out.get(L.TOPIC_RAYS, []), ray_ns))
+                                 rare_writer.out.get(L.TOPIC_RAYS, []), ray_ns))
+        if ref.plant_origin is not None:
+            blobs = rare_writer.out.get(L.TOPIC_RAY_SCENE, [])
+            t_ray_scene = len(topics)
+            from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+            topics.append(_from_list(L.TOPIC_RAY_SCENE, SceneUpdate, blobs, ray_ns))
     if meas_extra:
+        ref.w = rare = _Capture()
         for i, ns_i in enumerate(meas_ns.tolist()):
             ref._extra(L.TOPIC_MEAS_EXTRA, ref.meas, meas_extra, i, ns_i)
         t_mx = len(topics)
         topics.append(_from_list(L.TOPIC_MEAS_EXTRA, cls["Channels"],
                                  rare.out[L.TOPIC_MEAS_EXTRA], meas_ns))
     if ctrl_extra:
+        ref.w = rare = _Capture()
         for k, ns_k in enumerate(ctrl_ns.tolist()):
             ref._extra(L.TOPIC_CTRL_EXTRA, ref.ctrl, ctrl_extra, k, ns_k)
         t_cx = len(topics)
@@ -603,7 +625,7 @@ def encode_result(result: Any, meas_extra: list[str], ctrl_extra: list[str]
     _ns_sorted, sid, idx = L._events(streams)
     per_stream = [[t_ctrl] + ([t_cx] if ctrl_extra else []),
                   [t_joints, t_force, t_prox] + ([t_mx] if meas_extra else []),
-                  [t_tf], [t_rays]]
+                  [t_tf], [t_rays] + ([t_ray_scene] if t_ray_scene >= 0 else [])]
     width = max(len(p) for p in per_stream)
     table = np.full((len(per_stream), width), -1, np.int64)
     for s_, p in enumerate(per_stream):
@@ -612,7 +634,8 @@ def encode_result(result: Any, meas_extra: list[str], ctrl_extra: list[str]
     mid = np.repeat(idx, width)
     keep = tid >= 0
     tid, mid = tid[keep], mid[keep]
-    if t_geom >= 0:
-        tid = np.concatenate([[t_geom], tid])
-        mid = np.concatenate([[0], mid])
+    if head:
+        tid = np.concatenate([np.array(head, np.int64), tid])
+        mid = np.concatenate([np.zeros(len(head), np.int64), mid])
     return topics, (tid, mid)
+
