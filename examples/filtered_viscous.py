@@ -25,21 +25,24 @@ class FilteredViscous:
     Parameters
     ----------
     gain_N_s
-        G, N s (the paper's G_p is 0.8).
+        G, N s; left out, it is the scenario's ``controller.gp`` (``gp_N_s``), so that
+        ``--set controller.gp=...``, sweeps and ``paci-mujoco tune`` act on it as on Eq. (3).
     tau_s
         Time constant of the first-order low-pass on xi_dot / xi, s (0: none).
     repel_only
         Keep only the force that pushes the plant away from the object.
-    facing, dt_s, xi_floor_V
+    facing, dt_s, xi_floor_V, gp_N_s
         Supplied by the simulation (the sensor's direction, the control period, the sensor's
-        detection floor).
+        detection floor, the scenario's G_p).
     """
 
-    def __init__(self, gain_N_s: float = 0.8, tau_s: float = 0.002, repel_only: bool = False,
-                 *, facing: int, dt_s: float, xi_floor_V: float):
-        if gain_N_s < 0 or tau_s < 0:
-            raise ValueError(f"gain_N_s and tau_s must be >= 0, got {gain_N_s}, {tau_s}")
-        self.gain = float(gain_N_s)
+    def __init__(self, gain_N_s: float | None = None, tau_s: float = 0.002,
+                 repel_only: bool = False, *, facing: int, dt_s: float, xi_floor_V: float,
+                 gp_N_s: float = 0.0):
+        gain = gp_N_s if gain_N_s is None else gain_N_s
+        if gain < 0 or tau_s < 0:
+            raise ValueError(f"gain_N_s and tau_s must be >= 0, got {gain}, {tau_s}")
+        self.gain = float(gain)
         self.repel_only = bool(repel_only)
         self.facing = int(facing)
         self.dt = float(dt_s)

@@ -148,6 +148,13 @@ class Simulation:
                  rays_rate_hz: float = 0.0,
                  on_chunk: Callable[[Simulation, int, int], None] | None = None,
                  chunk_ticks: int = 50):
+        if controller is not None or virtual_force is not None:  # objects of the caller's own
+            from paci_mujoco.plugins import check_controller, check_virtual_force
+
+            if controller is not None:
+                check_controller(controller, "Simulation(controller=...)")
+            if virtual_force is not None:
+                check_virtual_force(virtual_force, "Simulation(virtual_force=...)")
         if reference_sensor and sensor_law is not None:
             raise ValueError("reference_sensor casts the rays every step; it cannot be combined "
                              "with a sensor_law")

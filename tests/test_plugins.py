@@ -230,6 +230,35 @@ def test_plugin_runs_in_sweep_worker_processes(tmp_path):
     assert stiff > soft  # the stiffer hold takes the harder impact
 
 
+def test_tune_tunes_the_gain_of_a_plugin_law(tmp_path):
+    """`tune` varies controller.gp; the example law takes it as its gain (gp_N_s)."""
+    spec = tmp_path / "tune.toml"
+    spec.write_text(textwrap.dedent(f"""
+        [tune]
+        scenario = "{os.path.relpath(EXAMPLES / 'filtered_viscous.toml', tmp_path)}"
+        trials = 1
+        gp_range = [0.0, 0.6]
+        grid = 3
+        xatol = 0.05
+        [fixed]
+        "scenario.duration_s" = 0.35
+        "obstacle.start_gap_m" = 0.02
+        [conditions]
+        "obstacle.speed_m_s" = [-0.3]
+        """))
+    r = _cli("tune", str(spec), "--out", str(tmp_path / "out"), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "out" / "evaluations.csv")))
+    by_gp = {}
+    for row in rows:
+        by_gp.setdefault(round(float(row["controller.gp"]), 3), []).append(
+            float(row["peak_force_N"]))
+    # G_p = 0 is the run without virtual force; a larger gain reduces the impact.
+    assert max(by_gp[0.6]) < min(by_gp[0.0])
+
+
 def test_plugin_run_writes_mcap_and_rerun(tmp_path):
     r = _cli("run", str(EXAMPLES / "pd_hold.toml"), "--trials", "1",
              "--set", "scenario.duration_s=0.4", "--mcap", str(tmp_path / "p.mcap"))
@@ -325,3 +354,41 @@ def test_run_by_name_from_any_folder(tmp_path):
         SCENARIO_DIR / "table3_position_mode.toml")
     r = _cli("run", "table3_no_such", cwd=tmp_path)
     assert r.returncode == 2 and "no such scenario file" in r.stderr
+
+
+def test_plugins_in_reproduce_style_rows_with_worker_processes(tmp_path):
+    """experiments.run_rows (what `reproduce` runs) takes rows of plug-in scenarios, in
+    worker processes, with an MCAP per trial; summarize compares them with the paper."""
+    from paci_mujoco.experiments import Row, run_rows, summarize
+
+    short = {"scenario.duration_s": 0.25, "obstacle.start_gap_m": 0.02}
+    rows = [Row("pd_hold", str(EXAMPLES / "pd_hold.toml"), short,
+                PAPER_TABLE3_NO_REDUCTION_N, "extension"),
+            Row("filtered", str(EXAMPLES / "filtered_viscous.toml"),
+                {**short, "controller.gp": 0.2}, None, "extension")]
+    out = run_rows(rows, trials=2, jobs=2, mcap_dir=tmp_path)
+    summary = {r["id"]: r for r in summarize(rows, out)["rows"]}
+    assert all(summary[k]["contact"] == [True, True] for k in ("pd_hold", "filtered"))
+    assert summary["filtered"]["sim_mean_N"] < summary["pd_hold"]["sim_mean_N"]
+    logs = sorted(p.name for p in tmp_path.glob("*.mcap"))
+    assert logs == ["filtered_trial0.mcap", "filtered_trial1.mcap", "pd_hold_trial0.mcap",
+                    "pd_hold_trial1.mcap"]
+
+
+def test_simulation_refuses_objects_that_break_the_protocol():
+    sc = pm.load_scenario("table3_position_mode", {"scenario.duration_s": 0.01})
+
+    class NoStep:
+        n_parts = 0
+
+        def reset(self, x0_m=0.0, v0_m_s=0.0):
+            pass
+
+        def signals(self):
+            return {}
+
+    with pytest.raises(PluginError, match="lacks method.*step"):
+        pm.Simulation(sc, controller=NoStep())
+    with pytest.raises(PluginError, match="xi_dot_over_xi_1_s"):
+        pm.Simulation(sc, virtual_force=type("VF", (), {"update": lambda s, x: 0.0,
+                                                        "reset": lambda s: None})())
