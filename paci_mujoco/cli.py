@@ -38,30 +38,37 @@ def cmd_run(a) -> int:
     sc = load_scenario(a.scenario, overrides)
     trials = a.trials or sc.trials
     seed = a.seed if a.seed is not None else sc.seed
-    streamer = None
+    recordings = None  # one Rerun recording per trial
     if a.rerun or a.rerun_save or a.rerun_connect:
         try:
-            from paci_mujoco.record.rerun_log import RerunStreamer, open_stream
+            from paci_mujoco.record.rerun_log import TrialRecordings
 
             mode, target = (("spawn", None) if a.rerun else ("save", a.rerun_save)
                             if a.rerun_save else ("connect", a.rerun_connect))
-            streamer = (RerunStreamer, open_stream(mode, target))
+            recordings = TrialRecordings(mode, target, trials=trials, name=Path(a.scenario).stem,
+                                         seed0=seed)
         except UserError as e:
             print(f"paci-mujoco: {e}; simulating without Rerun", file=sys.stderr)
     out = []
     for k in range(trials):
         on_chunk = None
         st = None
-        if streamer is not None:
-            st = streamer[0](streamer[1])
+        if recordings is not None:
+            st = recordings.trial(k, seed + k)
             on_chunk = st.on_chunk
-        sim = Simulation(sc, seed=seed + k, rays_rate_hz=50.0 if streamer else 0.0,
+        sim = Simulation(sc, seed=seed + k, rays_rate_hz=50.0 if recordings else 0.0,
                          on_chunk=on_chunk)
         if a.viewer:
             sim.on_chunk = _with_viewer(sim, on_chunk)
         try:
             r = sim.run()
         except BaseException:
+            if recordings is not None:
+                st.close(sim.partial_result())
+                kept = recordings.abort()
+                if kept:
+                    print("paci-mujoco: the run did not finish; its Rerun recordings are marked "
+                          "incomplete: " + ", ".join(map(str, kept)), file=sys.stderr)
             if a.mcap:
                 from paci_mujoco.record.mcap_log import write_mcap
 
@@ -78,6 +85,8 @@ def cmd_run(a) -> int:
         out.append({"seed": seed + k, "peak_force_N": met.peak_force_N,
                     "precontact_displacement_m": met.precontact_displacement_m,
                     "second_peak": met.second_peak, "contact_time_s": met.contact_time_s})
+    if recordings is not None and (saved := recordings.finish()):
+        print("paci-mujoco: wrote " + ", ".join(map(str, saved)), file=sys.stderr)
     peaks = [t["peak_force_N"] for t in out]
     doc = {"scenario": str(a.scenario), "overrides": overrides, "trials": out,
            "peak_force_mean_N": statistics.fmean(peaks),
@@ -173,7 +182,11 @@ def cmd_inspect(a) -> int:
 def cmd_view(a) -> int:
     from paci_mujoco.record.rerun_log import view_mcap
 
-    view_mcap(Path(a.recording))
+    if a.save:
+        view_mcap(Path(a.recording), mode="save", target=Path(a.save))
+        print(f"paci-mujoco: wrote {a.save}", file=sys.stderr)
+    else:
+        view_mcap(Path(a.recording), mode="connect" if a.connect else "spawn", target=a.connect)
     return 0
 
 
@@ -338,6 +351,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_inspect)
     r = sub.add_parser("view", help="an MCAP log in the Rerun viewer")
     r.add_argument("recording")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--save", metavar="PATH.rrd",
+                   help="write a Rerun recording instead of opening a viewer (headless machines)")
+    g.add_argument("--connect", metavar="URL",
+                   help="send to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     r.set_defaults(func=cmd_view)
     r = sub.add_parser("design", help="transition condition and admittance part (Sec. VI-A)")
     r.add_argument("--omega-i", type=float, required=True)

@@ -135,7 +135,7 @@ def test_streaming_in_chunks_sends_each_row_once(result, saved, tmp_path):
     for start in range(0, n, step):
         stop = min(start + step, n)
         streamer.send_chunk(result, start, stop, start // 10, min(-(-stop // 10), k))
-    streamer.close()
+    streamer.close(result)  # nothing left to send but the event markers
     whole, streamed = _load(saved), _load(path)
     assert set(streamed) == set(whole)
     for entity, cols in whole.items():
@@ -173,8 +173,7 @@ def test_blueprint_has_the_four_plots_and_the_rig():
 def test_view_mcap_converts_our_log(result, tmp_path):
     mcap = write_mcap(tmp_path / "trial.mcap", result)
     rrd = tmp_path / "view.rrd"
-    rec = view_mcap(mcap, mode="save", target=rrd)
-    rec.disconnect()
+    assert view_mcap(mcap, mode="save", target=rrd) == rrd
     data = _load(rrd)
     assert np.array_equal(
         data["/plots/force/contact"]["Scalars:scalars"], result.meas["contact_force_N"]
@@ -291,3 +290,139 @@ def test_live_stream_reaches_a_rerun_process(result, tmp_path):
     assert np.array_equal(force["sim_time"], _ns(result.meas["t_s"]))
     assert np.array_equal(force["Scalars:scalars"], result.meas["contact_force_N"])
     assert np.array_equal(data["/plots/virtual_force/f_p"]["Scalars:scalars"], result.ctrl["f_p_N"])
+
+
+# ------------------------------------------------------------------ markers, f_p, several trials
+
+from _synthetic import CONTACT_TIME_S, PEAK_FORCE_N  # noqa: E402
+
+from paci_mujoco.experiments import SCENARIO_DIR  # noqa: E402
+from paci_mujoco.record.rerun_log import TrialRecordings, _y_ranges  # noqa: E402
+
+
+def test_contact_onset_and_impact_peak_are_marked(saved):
+    """The synthetic trial touches at 0.1 s and peaks at 8 N (its design values)."""
+    data = _load(saved)
+    onset = data["/plots/force/contact_onset"]
+    peak = data["/plots/force/impact_peak"]
+    assert len(onset["sim_time"]) == 1 and len(peak["sim_time"]) == 1
+    assert abs(onset["sim_time"][0] * 1e-9 - CONTACT_TIME_S) < 2e-3
+    assert onset["Scalars:scalars"][0] > 0.05
+    assert abs(peak["Scalars:scalars"][0] - PEAK_FORCE_N) < 0.1
+    assert peak["sim_time"][0] > onset["sim_time"][0]
+    texts = [c.to_record_batch() for c in RrdReader(saved).stream().to_chunks()
+             if c.entity_path == "/events"]
+    lines = [t for b in texts for t in b.column("TextLog:text").to_pylist()]
+    assert any("impact peak" in str(x) for x in lines), lines
+
+
+def _viscous(result, gp=0.8, period=1e-3):
+    """The synthetic trial with f_p made by the viscous law as the simulation applies it:
+    xi floored (here at its 30th percentile, so the floor acts), backward difference at the
+    control period."""
+    r = result.truncated(len(result.meas["t_s"]), len(result.ctrl["t_s"]))
+    floor = float(np.percentile(r.ctrl["xi_V"], 30))
+    r.meta.update(complete=True, control_period_s=period)
+    r.meta["scenario"] = {**r.meta["scenario"], "controller": {"kind": "pacic", "gp": gp}}
+    xi = np.maximum(np.asarray(r.ctrl["xi_V"], float), floor)
+    ratio = np.zeros(xi.size)
+    ratio[1:] = (xi[1:] - xi[:-1]) / (period * xi[1:])
+    r.ctrl["xi_dot_over_xi_1_s"] = ratio
+    r.ctrl["f_p_N"] = -gp * ratio
+    return r
+
+
+def test_fp_plot_has_the_unfloored_law_and_a_range_from_the_data(result, tmp_path):
+    r = _viscous(result)
+    path = tmp_path / "viscous.rrd"
+    rec = open_stream("save", path)
+    log_to_rerun(r, rec)
+    rec.disconnect()
+    xi = np.asarray(r.ctrl["xi_V"], float)
+    expected = np.zeros(xi.size)
+    expected[1:] = -0.8 * (xi[1:] - xi[:-1]) / (1e-3 * xi[1:])  # facing +1, no floor
+    data = _load(path)
+    got = data["/plots/virtual_force/f_p_unfloored"]["Scalars:scalars"]
+    assert np.allclose(got, expected, rtol=1e-12, atol=1e-12, equal_nan=True)
+    assert not np.allclose(got, r.ctrl["f_p_N"])  # the floor matters in this trial
+    assert np.array_equal(data["/plots/virtual_force/f_p"]["Scalars:scalars"], r.ctrl["f_p_N"])
+    lo, hi = _y_ranges(r)["virtual_force"]
+    fp = r.ctrl["f_p_N"]
+    assert lo <= np.min(fp) and np.max(fp) <= hi  # nothing the controller acted on is clipped
+    assert hi < 1.2 * np.max(np.abs(fp)) + 0.1  # and the range is not padded away
+
+
+def test_no_unfloored_series_when_fp_is_not_the_scenario_law(saved):
+    """The synthetic trial's f_p is not G_p xi_dot/xi with its scenario's G_p (a plug-in law,
+    say): then the series is left out rather than guessed."""
+    data = _load(saved)
+    assert "/plots/virtual_force/f_p" in data
+    assert "/plots/virtual_force/f_p_unfloored" not in data
+
+
+def _recordings(path: Path) -> list:
+    return RrdReader(path).recordings()
+
+
+def test_a_two_trial_run_saves_one_recording_per_trial(tmp_path):
+    target = tmp_path / "run.rrd"
+    p = subprocess.run(
+        [sys.executable, "-m", "paci_mujoco.cli", "run", str(SCENARIO_DIR / "situation_c.toml"),
+         "--trials", "2", "--json", "--set", "scenario.duration_s=0.45",
+         "--rerun-save", str(target)],
+        capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    files = [tmp_path / "run_trial0.rrd", tmp_path / "run_trial1.rrd"]
+    assert sorted(tmp_path.iterdir()) == files  # no temporary file left, no run.rrd
+    for f in files:
+        assert str(f) in p.stderr
+    ids = [_recordings(f) for f in files]
+    assert [len(r) for r in ids] == [1, 1]
+    assert ids[0][0].recording_id.startswith("trial0-seed")
+    assert ids[1][0].recording_id.startswith("trial1-seed")
+    forces = [_load(f)["/plots/force/contact"]["Scalars:scalars"] for f in files]
+    assert len(forces[0]) == len(forces[1]) == 4500  # 0.45 s at 10 kHz, every sample
+    assert not np.array_equal(forces[0], forces[1])  # two seeds, two trials
+
+
+@pytest.mark.rerun
+@pytest.mark.skipif(_rerun_bin() is None, reason="the rerun binary (rerun-sdk) is missing")
+def test_a_saved_recording_needs_no_optimize(saved, tmp_path):
+    """Rerun's own compaction finds nothing to merge: the temporal chunks are as few as
+    `rerun rrd optimize` makes them."""
+    optimized = tmp_path / "optimized.rrd"
+    subprocess.run([_rerun_bin(), "rrd", "optimize", str(saved), "-o", str(optimized)],
+                   check=True, capture_output=True, timeout=120)
+
+    def temporal(path):
+        return sum(1 for c in RrdReader(path).stream().to_chunks() if not c.is_static)
+
+    assert temporal(saved) <= temporal(optimized)
+
+
+@pytest.mark.rerun
+@pytest.mark.skipif(_rerun_bin() is None, reason="the rerun binary (rerun-sdk) is missing")
+def test_every_trial_streams_to_a_viewer_as_its_own_recording(result, tmp_path):
+    received = tmp_path / "received.rrd"
+    with _rerun_server(received) as url:
+        recordings = TrialRecordings("connect", url, trials=2, name="synthetic", seed0=1)
+        for k in range(2):
+            recordings.trial(k, 1 + k).close(result)
+        assert recordings.finish() == []
+        _wait_until_stable(received)
+    ids = sorted(r.recording_id for r in _recordings(received))
+    assert len(ids) == 2 and ids[0].startswith("trial0-seed1-synthetic")
+
+
+def test_view_save_writes_a_recording_without_a_viewer(result, tmp_path):
+    mcap = write_mcap(tmp_path / "trial.mcap", result)
+    p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli", "view", str(mcap), "--save",
+                        str(tmp_path / "v.rrd")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    force = _load(tmp_path / "v.rrd")["/plots/force/contact"]["Scalars:scalars"]
+    assert np.array_equal(force, result.meas["contact_force_N"])
+    p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli", "view", str(mcap), "--save",
+                        str(tmp_path / "no" / "v.rrd")], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "does not exist" in p.stderr

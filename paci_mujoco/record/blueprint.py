@@ -75,7 +75,7 @@ def make_blueprint(
     )
     return rrb.Blueprint(
         rrb.Horizontal(rig, plots, column_shares=[1.0, 1.0]),
-        rrb.BlueprintPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="expanded"),  # lists the recordings: one per trial
         rrb.SelectionPanel(state="collapsed"),
         _time_panel(rrb),
         auto_views=False,

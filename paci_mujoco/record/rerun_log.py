@@ -48,8 +48,16 @@ _SERIES = (
     ("sensor", "raw", "meas", "xi_raw_V", "raw", (200, 200, 200)),
     ("sensor", "measured", "meas", "xi_meas_V", "measured", (148, 103, 189)),
     ("sensor", "filtered", "meas", "xi_filt_V", "filtered", (23, 190, 207)),
-    ("virtual_force", "f_p", "ctrl", "f_p_N", "f_p", (227, 119, 194)),
+    ("virtual_force", "f_p", "ctrl", "f_p_N", "f_p acted on (xi floored)", (227, 119, 194)),
 )
+# G_p xi_dot / xi from the unfloored xi: what the floor keeps from the controller. Derived from
+# the control table when the logged f_p is the scenario's viscous law (see `_raw_virtual_force`).
+_RAW_FP = ("virtual_force", "f_p_unfloored", "G_p xi_dot/xi without the floor",
+           (170, 170, 170, 110))
+# Event markers on the force plot (SeriesPoints) and in the text log.
+_MARKERS = {"contact_onset": ("contact onset", (255, 215, 0), "circle"),
+            "impact_peak": ("impact peak", (255, 255, 255), "diamond")}
+EVENTS = "events"
 
 
 class RerunUnavailable(UserError):
@@ -208,16 +216,21 @@ def _time(t_s: np.ndarray) -> Any:
 
 
 def _camera(bodies: dict[str, dict[str, Any]], meas: dict[str, np.ndarray]) -> tuple[Any, Any]:
-    """A view from the front, a little above, framing the moving bodies' geoms at the start."""
+    """A view from the front, a little above, framing the moving bodies' geoms over the whole
+    trial (at their extreme positions)."""
     points = []
     for body in bodies.values():
         channel = body.get("x_channel")
         if channel is None or channel not in meas or len(meas[channel]) == 0:
             continue
-        origin = np.asarray(body.get("origin_m", (0.0, 0.0, 0.0)), np.float64)
-        origin = origin + [float(meas[channel][0]), 0.0, 0.0]
-        points.append(origin)
-        points.extend(origin + np.asarray(g.get("pos", (0, 0, 0))) for g in body.get("geoms", ()))
+        x = np.asarray(meas[channel], np.float64)
+        x = x[np.isfinite(x)]
+        for shift in ((float(x.min()), float(x.max())) if x.size else (0.0,)):
+            origin = np.asarray(body.get("origin_m", (0.0, 0.0, 0.0)), np.float64)
+            origin = origin + [shift, 0.0, 0.0]
+            points.append(origin)
+            points.extend(origin + np.asarray(g.get("pos", (0, 0, 0)))
+                          for g in body.get("geoms", ()))
     if not points:
         return None, None
     points = np.asarray(points)
@@ -239,19 +252,26 @@ class RerunStreamer:
 
     The first `send_chunk` sends what does not change (scene, plot styles, blueprint); each call
     then sends rows `[start, stop)` of the measurement and controller tables, and the rays
-    recorded up to the last of those measurements.
+    recorded up to the last of those measurements. `close(result)` sends the rest, then the
+    contact and impact-peak markers and a blueprint whose plot ranges come from the data.
+
+    `live=False` (saving to a file) makes `on_chunk` a no-op: the whole trial is then sent by
+    `close`, one chunk per entity, as `rerun rrd optimize` would compact it, so that a saved
+    recording needs no post-processing before the viewer shows it.
     """
 
-    def __init__(self, rec: Any, *, blueprint: bool = True):
+    def __init__(self, rec: Any, *, blueprint: bool = True, live: bool = True):
         _require_rerun()
         self.rec = rec
         self._blueprint = blueprint
+        self.live = live
         self._started = False
         self._next_ray = 0
         self._ray_scale = 0.0
         self._pose_every = 1
         self._sent_meas = 0
         self._sent_ctrl = 0
+        self._final_blueprint = False  # the blueprint sent had the data's plot ranges
 
     # The scene and everything static ---------------------------------------------------
     def _start(self, result: SimResult) -> None:
@@ -276,6 +296,15 @@ class RerunStreamer:
             rec.log(
                 plot_path(group, series), rr.SeriesLines(names=name, colors=[color]), static=True
             )
+        self._raw_fp = _raw_fp_params(meta)
+        if self._raw_fp is not None:
+            group, series, name, color = _RAW_FP
+            rec.log(plot_path(group, series),
+                    rr.SeriesLines(names=name, colors=[color], widths=0.75), static=True)
+        for key, (name, color, marker) in _MARKERS.items():
+            rec.log(plot_path("force", key),
+                    rr.SeriesPoints(names=name, colors=[color], markers=marker, marker_sizes=6.0),
+                    static=True)
         scenario = meta.get("scenario")
         if scenario is not None:
             rec.log(
@@ -289,6 +318,7 @@ class RerunStreamer:
             eye, look_at = _camera(self._bodies, result.meas)
             rec.send_blueprint(make_blueprint(eye_m=eye, look_at_m=look_at,
                                               y_ranges=_y_ranges(result)))
+            self._final_blueprint = bool(result.meta.get("complete"))
         self._started = True
 
     # New rows -------------------------------------------------------------------------
@@ -317,6 +347,12 @@ class RerunStreamer:
             source, rows = tables[table]
             if channel in source and rows.stop > rows.start:
                 self._scalars(plot_path(group, series), source["t_s"][rows], source[channel][rows])
+        if self._raw_fp is not None and c.stop > c.start and "xi_V" in ctrl:
+            if not _fp_is_viscous(ctrl, c, self._raw_fp[0], self._raw_fp[1]):
+                self._raw_fp = None  # not the viscous law of the scenario's G_p: do not guess
+        if self._raw_fp is not None and c.stop > c.start and "xi_V" in ctrl:
+            raw = _raw_virtual_force(ctrl["xi_V"][: c.stop], *self._raw_fp)[c]
+            self._scalars(plot_path(_RAW_FP[0], _RAW_FP[1]), ctrl["t_s"][c], raw)
         if stop_meas > start_meas:
             first = -(-start_meas // self._pose_every) * self._pose_every
             idx = np.arange(first, stop_meas, self._pose_every)
@@ -405,12 +441,14 @@ class RerunStreamer:
         )
 
     def on_chunk(self, sim: Any, start_tick: int, stop_tick: int) -> None:
-        """`Simulation(on_chunk=...)` hook: send whatever rows were recorded since last time.
+        """`Simulation(on_chunk=...)` hook: send whatever rows were recorded since last time
+        (nothing when not `live`: then `close` sends the whole trial).
 
         `sim.partial_result()` is the result so far; the tick numbers are not needed because
         the streamer remembers how far it got.
         """
-        self.send_rest(sim.partial_result())
+        if self.live:
+            self.send_rest(sim.partial_result())
 
     def send_rest(self, result: SimResult, *, all_rays: bool = False) -> None:
         """Send the rows of `result` not sent yet."""
@@ -423,10 +461,21 @@ class RerunStreamer:
             stop_rays=len(result.rays["t_s"]) if all_rays and result.rays is not None else None,
         )
 
+    def finish(self, result: SimResult) -> None:
+        """Send what is left of `result`; for a complete trial also the contact and impact-peak
+        markers and a blueprint with plot ranges taken from the data."""
+        self.send_rest(result, all_rays=True)
+        if result.meta.get("complete"):
+            _log_events(self.rec, result)
+            if self._blueprint and not self._final_blueprint:
+                eye, look_at = _camera(self._bodies, result.meas)
+                self.rec.send_blueprint(make_blueprint(eye_m=eye, look_at_m=look_at,
+                                                       y_ranges=_y_ranges(result)))
+
     def close(self, result: SimResult | None = None) -> None:
-        """Send what is left of `result` (when given), flush, and let go of the stream."""
+        """`finish(result)` (when given), flush, and let go of the stream."""
         if result is not None:
-            self.send_rest(result, all_rays=True)
+            self.finish(result)
         self.rec.flush()
         self.rec.disconnect()
 
@@ -447,26 +496,228 @@ def _y_ranges(result: SimResult) -> dict[str, tuple[float, float]]:
 
     m, c = result.meas, result.ctrl
     fp = np.asarray(c.get("f_p_N", np.zeros(0)), dtype=float)
-    fp_lim = float(np.percentile(np.abs(fp), 99.0)) if fp.size else 1.0
+    fp = fp[np.isfinite(fp)]
+    # f_p: the whole range the controller acted on, symmetric about 0 (the unfloored series may
+    # leave it where xi is near zero: that is what the floor removes).
+    fp_lim = 1.08 * max(float(np.max(np.abs(fp))) if fp.size else 0.0, 0.1)
     return {"position": span(m["plant_x_m"], m["obstacle_x_m"], c.get("part0_x_m", [])),
             "force": span(m["contact_force_N"]),
             "sensor": span(m["xi_raw_V"], m["xi_filt_V"]),
-            "virtual_force": (-1.1 * max(fp_lim, 0.1), 1.1 * max(fp_lim, 0.1))}
+            "virtual_force": (-fp_lim, fp_lim)}
+
+
+def _raw_fp_params(meta: dict[str, Any]) -> tuple[float, float, float] | None:
+    """(G_p, facing, control period) when the trial's f_p is the scenario's viscous law.
+
+    None when the scenario names no G_p; the series is then left out rather than guessed. The
+    streamer also checks every block of rows against the logged f_p and ratio (`_fp_is_viscous`)
+    and stops the series when they disagree (a plug-in law or a saturation).
+    """
+    controller = (meta.get("scenario") or {}).get("controller") or {}
+    gp, period = controller.get("gp"), meta.get("control_period_s")
+    if not isinstance(gp, int | float) or isinstance(gp, bool) or not period:
+        return None
+    return float(gp), float(meta.get("facing") or 1.0), float(period)
+
+
+def _fp_is_viscous(ctrl: dict[str, np.ndarray], rows: slice, gp: float, facing: float) -> bool:
+    """Whether the logged f_p is ``-facing G_p (xi_dot/xi)`` of the logged (floored) ratio."""
+    if "xi_dot_over_xi_1_s" not in ctrl:
+        return False
+    fp = np.asarray(ctrl["f_p_N"][rows], np.float64)
+    law = -facing * gp * np.asarray(ctrl["xi_dot_over_xi_1_s"][rows], np.float64)
+    return bool(np.allclose(fp, law, rtol=1e-9, atol=1e-9))
+
+
+def _raw_virtual_force(xi_V: np.ndarray, gp: float, facing: float, period_s: float) -> np.ndarray:
+    """``-facing G_p (xi_k - xi_(k-1)) / (T xi_k)`` from the unfloored filtered output, the first
+    sample 0 (as the law starts); NaN where xi is 0."""
+    xi = np.asarray(xi_V, dtype=np.float64)
+    out = np.zeros(xi.size)
+    if xi.size > 1:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[1:] = -facing * gp * (xi[1:] - xi[:-1]) / (period_s * xi[1:])
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def trial_events(result: SimResult) -> dict[str, tuple[float, float]]:
+    """{"contact_onset": (t, force), "impact_peak": (t, force)} of a trial, by the paper's metrics
+    (Sec. IV-B: contact onset, the first peak after it); empty when nothing touched."""
+    from paci_mujoco.analysis.metrics import IMPACT_WINDOW_S, contact_index, impact_force
+
+    t, f = np.asarray(result.meas["t_s"]), np.asarray(result.meas["contact_force_N"], float)
+    i0 = contact_index(f)
+    if i0 is None:
+        return {}
+    dt = float(t[1] - t[0]) if t.size > 1 else 1e-4
+    peak, ipk = impact_force(f, i0, int(round(IMPACT_WINDOW_S / dt)))
+    return {"contact_onset": (float(t[i0]), float(f[i0])), "impact_peak": (float(t[ipk]), peak)}
+
+
+def _log_events(rec: Any, result: SimResult) -> None:
+    events = trial_events(result)
+    for key, (t, force) in events.items():
+        rec.send_columns(plot_path("force", key), indexes=[_time(np.array([t]))],
+                         columns=rr.Scalars.columns(scalars=np.array([force])))
+    if not events:
+        duration = float(result.meas["t_s"][-1]) if len(result.meas["t_s"]) else 0.0
+        texts = [(duration, f"no contact within duration_s ({duration:.3f} s)")]
+    else:
+        (t0, _), (tp, fp) = events["contact_onset"], events["impact_peak"]
+        texts = [(t0, f"contact onset at {t0:.4f} s (force above 0.05 N)"),
+                 (tp, f"impact peak {fp:.3f} N at {tp:.4f} s")]
+    rec.send_columns(EVENTS, indexes=[_time(np.array([t for t, _ in texts]))],
+                     columns=rr.TextLog.columns(text=[x for _, x in texts]))
 
 
 def log_to_rerun(result: SimResult, rec: Any, *, blueprint: bool = True) -> None:
-    """Send a whole trial to `rec` (scene, poses at 200 Hz, rays, force arrow, time series)
-    and the project's blueprint."""
-    streamer = RerunStreamer(rec, blueprint=blueprint)
-    streamer.send_chunk(
-        result,
-        0,
-        len(result.meas["t_s"]),
-        0,
-        len(result.ctrl["t_s"]),
-        stop_rays=None if result.rays is None else len(result.rays["t_s"]),
-    )
+    """Send a whole trial to `rec` (scene, poses at 200 Hz, rays, force arrow, time series, the
+    contact and impact-peak markers) and the project's blueprint, one chunk per entity."""
+    RerunStreamer(rec, blueprint=blueprint, live=False).finish(result)
     rec.flush()
+
+
+# ------------------------------------------------------------------------- several trials
+
+
+def incomplete_path(path: Path) -> Path:
+    """Where an interrupted run leaves a recording: beside `path`, named so."""
+    return path.with_name(f"{path.stem}.incomplete{path.suffix}")
+
+
+def save_rrd(path: str | os.PathLike, result: SimResult, *, recording_id: str | None = None,
+             name: str | None = None) -> Path:
+    """Write one trial as one recording to the .rrd file `path` (one chunk per entity, the
+    project's blueprint, plot ranges from the data). Written under a temporary name beside
+    `path`, then renamed, so `path` is only ever replaced by a complete file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        rec = open_stream("save", tmp, recording_id=recording_id)
+        if name is not None and hasattr(rec, "send_recording_name"):
+            rec.send_recording_name(name)
+        log_to_rerun(result, rec)
+        rec.disconnect()
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+class _SavedTrial:
+    """`TrialRecordings.trial` in save mode: nothing is sent while the trial runs; `close`
+    writes the whole trial (see `save_rrd`)."""
+
+    def __init__(self, owner: TrialRecordings, k: int, seed: int | None, label: str):
+        self._owner, self._k, self._seed, self._label = owner, k, seed, label
+
+    def on_chunk(self, sim: Any, start_tick: int, stop_tick: int) -> None:
+        pass
+
+    def close(self, result: SimResult | None = None) -> None:
+        if result is not None:
+            self._owner._write(self._k, self._seed, result, self._label)
+
+
+class TrialRecordings:
+    """One Rerun recording per trial of a run.
+
+    "spawn" starts one viewer and streams every trial to it; "connect" streams every trial to
+    the URL. Each trial is its own recording (id ``<run id>-trial<k>``, named "<name> trial k
+    (seed s)"), so the viewer lists them side by side.
+
+    Recording ids read ``trial<k>-seed<s>-<name>-<run id>`` so that the viewer's list of
+    recordings says which is which, and two runs never share an id.
+
+    "save" writes one .rrd file per trial, named as the MCAP logs are: `target` itself for one
+    trial, ``<stem>_trial<k>.rrd`` for several (one recording per file: Rerun 0.46's viewer opens
+    only the first recording of a file when it loads files through its catalog, its default).
+    Each file is written whole when its trial ends, under a temporary name; `finish` renames
+    them all at once and returns their paths. An interrupted run (`abort`) leaves the trials it
+    recorded as ``<name>.incomplete.rrd`` and never replaces a complete file.
+
+    Raises `RerunUnavailable` up front (as `open_stream`) when the target cannot be used.
+    """
+
+    def __init__(self, mode: str, target: str | os.PathLike | int | None = None, *,
+                 trials: int = 1, name: str = "run", seed0: int | None = None):
+        _require_rerun()
+        if mode not in MODES:
+            raise UserError(f"unknown Rerun mode {mode!r}; use one of {', '.join(MODES)}")
+        import uuid
+
+        self.mode, self.name, self.trials = mode, name, int(trials)
+        self.run_id = uuid.uuid4().hex[:12]
+        self._tmp: dict[int, Path] = {}
+        self._url: str | None = None
+        if mode == "save":
+            if target is None:
+                raise RerunUnavailable("saving a Rerun recording needs a path (.rrd)")
+            self.path = Path(target)
+            if self.path.is_dir():
+                raise RerunUnavailable(f"cannot save {self.path}: it is a folder")
+            if not self.path.parent.is_dir():
+                raise RerunUnavailable(
+                    f"cannot save {self.path}: folder {self.path.parent} does not exist")
+        else:
+            # Start the viewer (or check the URL) now, before any simulation.
+            self._first = open_stream(mode, target, recording_id=self._recording_id(0, seed0))
+            if mode == "spawn":
+                port = int(target) if target is not None else 9876
+                self._url = f"rerun+http://127.0.0.1:{port}/proxy"
+            else:
+                self._url = str(target) if target is not None else DEFAULT_URL
+
+    def _recording_id(self, k: int, seed: int | None = None) -> str:
+        seed_part = f"-seed{seed}" if seed is not None else ""
+        return f"trial{k}{seed_part}-{self.name}-{self.run_id}"
+
+    def final_path(self, k: int) -> Path:
+        """Where trial `k` is saved."""
+        p = self.path
+        return p if self.trials == 1 else p.with_name(f"{p.stem}_trial{k}{p.suffix}")
+
+    def trial(self, k: int, seed: int | None = None) -> Any:
+        """The streamer of trial `k` (its own recording): pass its `on_chunk` to the simulation
+        and call its `close(result)` at the end of the trial."""
+        label = f"{self.name} trial {k}" + (f" (seed {seed})" if seed is not None else "")
+        if self.mode == "save":
+            return _SavedTrial(self, k, seed, label)
+        if k == 0:
+            rec = self._first
+        else:
+            rec = rr.RecordingStream(APPLICATION_ID, recording_id=self._recording_id(k, seed))
+            rec.connect_grpc(self._url)
+        if hasattr(rec, "send_recording_name"):
+            rec.send_recording_name(label)
+        return RerunStreamer(rec)
+
+    def _write(self, k: int, seed: int | None, result: SimResult, label: str) -> None:
+        final = self.final_path(k)
+        tmp = self._tmp.setdefault(k, final.with_name(f".{final.name}.{self.run_id}.tmp"))
+        save_rrd(tmp, result, recording_id=self._recording_id(k, seed), name=label)
+
+    def finish(self) -> list[Path]:
+        """Every trial done: the saved files (renamed onto their names), none when streaming."""
+        written = []
+        for k in sorted(self._tmp):
+            dest = self.final_path(k)
+            os.replace(self._tmp.pop(k), dest)
+            written.append(dest)
+        return written
+
+    def abort(self) -> list[Path]:
+        """The run was interrupted: what was recorded goes to ``*.incomplete.rrd``; returns
+        those paths."""
+        written = []
+        for k in sorted(self._tmp):
+            tmp = self._tmp.pop(k)
+            if tmp.exists():
+                dest = incomplete_path(self.final_path(k))
+                os.replace(tmp, dest)
+                written.append(dest)
+        return written
 
 
 def view_mcap(
@@ -474,11 +725,16 @@ def view_mcap(
 ) -> Any:
     """Show a recording written by `write_mcap` in Rerun with the project's blueprint.
 
-    By default a viewer is spawned; `mode`/`target` as in `open_stream`. Returns the stream.
+    By default a viewer is spawned; `mode`/`target` as in `open_stream`. Returns the stream;
+    with mode "save" the .rrd file is complete (written under a temporary name, then renamed)
+    and its path is returned instead.
     """
     from paci_mujoco.record.mcap_log import read_mcap
 
     result = read_mcap(path)  # a bad file fails before any viewer starts
+    if mode == "save":
+        recordings = TrialRecordings("save", target)  # checks the target
+        return save_rrd(recordings.final_path(0), result, name=Path(path).stem)
     rec = open_stream(mode, target)
     log_to_rerun(result, rec)
     return rec
