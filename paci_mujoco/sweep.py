@@ -18,7 +18,7 @@ over the two leading axes (lines, or a heatmap where the second axis has many va
 Sweep file (TOML)::
 
     [sweep]
-    scenario = "../table3_position_mode.toml"  # required, relative to this file
+    scenario = "../table3_position_mode.toml"  # required: relative to this file, or a shipped name
     name = "gp_color"            # default: the file's stem
     mode = "grid"                # "grid" (default): every combination; "random": `samples` draws
     samples = 200                # random mode only: number of points
@@ -551,12 +551,18 @@ def _read_toml(path: Path, what: str) -> dict:
 
 
 def resolve_scenario(ref: Any, base: Path, where: str, key: str) -> tuple[Path, dict]:
-    """The scenario file named relative to the sweep (or tune) file, and its parsed TOML."""
+    """The scenario file named relative to the sweep (or tune) file, or the name of a shipped
+    scenario (`paci-mujoco scenarios`), and its parsed TOML."""
+    from paci_mujoco.paths import find_scenario
+
     if not isinstance(ref, str) or not ref:
         raise UserError(f"{where}: '{key}' must be the scenario file's path (relative to this "
-                        f"file), got {ref!r}")
+                        f"file) or a shipped scenario's name, got {ref!r}")
     p = Path(ref)
     p = p if p.is_absolute() else Path(os.path.normpath(base.parent / p))
+    if not p.exists():  # not a file beside the sweep: a shipped scenario's name?
+        shipped = find_scenario(ref)
+        p = shipped if shipped.is_file() else p
     return p, _read_toml(p, "scenario")
 
 

@@ -392,3 +392,15 @@ def test_simulation_refuses_objects_that_break_the_protocol():
     with pytest.raises(PluginError, match="xi_dot_over_xi_1_s"):
         pm.Simulation(sc, virtual_force=type("VF", (), {"update": lambda s, x: 0.0,
                                                         "reset": lambda s: None})())
+
+
+def test_a_sweep_names_a_shipped_scenario(tmp_path):
+    from paci_mujoco.sweep import load_sweep
+
+    p = tmp_path / "sw.toml"
+    p.write_text('[sweep]\nscenario = "table3_position_mode"\n[axes]\n'
+                 '"controller.gp" = [0.0, 0.8]\n')
+    assert load_sweep(p) is not None
+    p.write_text('[sweep]\nscenario = "no_such_scenario_x"\n[axes]\n"controller.gp" = [0.0]\n')
+    with pytest.raises(UserError, match="no_such_scenario_x"):
+        load_sweep(p)
