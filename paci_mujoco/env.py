@@ -47,8 +47,9 @@ The episode ends with ``truncated = True`` when the scenario's duration is over 
 The simulation of an episode runs in a worker thread that waits inside each control tick for
 the action (MuJoCo calls the controller from inside ``mj_step``); ``close()`` or the next
 ``reset()`` ends it. MuJoCo's control callback is global to a process, so keep one episode of
-this env at a time in a process (vectorise with processes, e.g.
-``gymnasium.vector.AsyncVectorEnv``).
+this env at a time in a process: a new episode of another env ends the running one (with a
+warning; its next ``step`` says so). Vectorise with processes, e.g.
+``gymnasium.vector.AsyncVectorEnv``.
 """
 
 from __future__ import annotations
@@ -190,11 +191,15 @@ class ImpactReductionEnv(gym.Env):
             trial_seed = int(self.np_random.integers(0, 2**31 - 1))
         self._seeded_once = True
         with _ACTIVE_LOCK:
-            if _active:
-                raise RuntimeError(f"another {ENV_ID} episode is running in this process; close "
-                                   "it first (MuJoCo's control callback is global), or use "
-                                   "processes")
+            others = list(_active)
+        for other in others:  # MuJoCo's control callback is global: one episode at a time
+            gym.logger.warn(f"{ENV_ID}: a new episode ends the episode of another env in this "
+                            "process (one episode at a time; use processes to run several)")
+            other._stop()
+            other._ended_by_other = True
+        with _ACTIVE_LOCK:
             _active.append(self)
+        self._ended_by_other = False
         self.trial_seed = trial_seed
         ctrl = _ActionController(build_controller_from_spec(self.sc), self)
         self._sim = Simulation(self.sc, seed=trial_seed, controller=ctrl)
@@ -220,6 +225,9 @@ class ImpactReductionEnv(gym.Env):
         from paci_mujoco.analysis.metrics import trial_metrics
 
         if self._thread is None:
+            if getattr(self, "_ended_by_other", False):
+                raise RuntimeError(f"this {ENV_ID} episode was ended when another env started "
+                                   "one in this process; call reset()")
             raise RuntimeError("call reset() before step() (or after the episode ended)")
         a = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0],
                           -self.action_limit_N, self.action_limit_N))

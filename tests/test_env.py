@@ -128,11 +128,32 @@ def test_an_episode_ended_early_removes_the_callback_and_frees_the_process():
                                    {"scenario.duration_s": 0.02})).run()
 
 
-def test_two_running_episodes_in_one_process_are_refused():
+def test_a_second_episode_in_one_process_ends_the_first():
     a = gym.make(penv.ENV_ID)
     a.reset(seed=1)
-    b = gym.make(penv.ENV_ID)
-    with pytest.raises(RuntimeError, match="another"):
-        b.reset(seed=2)
+    a.step(np.zeros(1))
+    b = gym.make(penv.ENV_ID, overrides={"scenario.duration_s": 0.02})
+    with pytest.warns(UserWarning, match="ends the episode of another env"):
+        info, _, _ = _episode(b, lambda o, i: np.zeros(1), 2)
+    with pytest.raises(RuntimeError, match="another env"):
+        a.step(np.zeros(1))
     a.close()
     b.close()
+    assert mujoco.get_mjcb_control() is None
+
+
+def _short_env():
+    import paci_mujoco.env  # noqa: F401  (a spawned worker registers the id itself)
+
+    return gym.make(penv.ENV_ID, overrides={"scenario.duration_s": 0.05})
+
+
+def test_async_vector_env_runs_episodes_in_processes():
+    venv = gym.vector.AsyncVectorEnv([_short_env, _short_env], context="spawn")
+    try:
+        obs, _ = venv.reset(seed=[1, 2])
+        for _ in range(60):  # past the 50-tick episode: the vector env resets it
+            obs, reward, terminated, truncated, info = venv.step(np.zeros((2, 1)))
+        assert obs.shape == (2, 5) and np.all(np.isfinite(obs))
+    finally:
+        venv.close()
