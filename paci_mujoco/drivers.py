@@ -15,26 +15,29 @@ servo tuned to a 0.5 kg table (README [10]); the linear guide's Coulomb friction
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
+import pydantic.dataclasses
 
 from paci_mujoco.control.modes import DriverMode
-from paci_mujoco.errors import UserError
+from paci_mujoco.schema import CONFIG, field
 
 
-@dataclasses.dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class DriverGains:
-    position_kp_N_m: float = 1.0e5  # position-mode stiffness: about 70 Hz with 0.5 kg
-    position_kd_N_s_m: float = 450.0  # position-mode damping (zeta about 1)
-    velocity_kv_N_s_m: float = 300.0  # velocity-loop gain: 600 rad/s bandwidth with 0.5 kg
-    velocity_ki_N_m: float = 3000.0  # velocity-loop integral gain, N per (m of error)
-    force_limit_N: float = 40.0  # peak thrust of the shaft motor (estimate)
+    """The drivers' gains (README [10]); the bounds are the scenario file's."""
+
+    position_kp_N_m: float = field(1.0e5, "position-mode stiffness: about 70 Hz with 0.5 kg",
+                                   ge=0, le=1e8)
+    position_kd_N_s_m: float = field(450.0, "position-mode damping (zeta about 1)", ge=0, le=1e6)
+    velocity_kv_N_s_m: float = field(300.0, "velocity-loop gain: 600 rad/s with 0.5 kg",
+                                     ge=0, le=1e6)
+    velocity_ki_N_m: float = field(3000.0, "velocity-loop integral gain, N per m of error",
+                                   ge=0, le=1e8)
+    force_limit_N: float = field(40.0, "peak thrust of the shaft motor (estimate)", gt=0,
+                                 le=1000)
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            if getattr(self, f.name) < 0:
-                raise UserError(f"driver.{f.name} must be >= 0, got {getattr(self, f.name)}")
+        """Kept for callers: the bounds are checked when the gains are made."""
 
 
 class MotorDriver:

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import mujoco
 import numpy as np
+import pydantic.dataclasses
 
 from paci_mujoco.errors import UserError
 from paci_mujoco.materials import COLORS, Paint
 from paci_mujoco.paths import MODELS_DIR
+from paci_mujoco.schema import CONFIG, field
 
 MODEL_DIR = MODELS_DIR / "dual_linear_stage"
 SCENE_XML = MODEL_DIR / "scene.xml"
@@ -20,27 +21,29 @@ SCENE_XML = MODEL_DIR / "scene.xml"
 UNPAINTED_NIR_REFLECTANCE = 0.08
 
 
-@dataclasses.dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class RigParams:
-    """Physical parameters of the rig (README derivation steps in brackets)."""
+    """Physical parameters of the rig (README derivation steps in brackets). The bounds are the
+    scenario file's (scenarios/README.md is generated from them)."""
 
-    plant_mass_kg: float = 0.5  # [3] paper, Sec. IV-C
-    obstacle_mass_kg: float = 0.229  # [6] calibrated
-    contact_stiffness_N_m: float = 1.0e4  # [8] calibrated
-    contact_damping_N_s_m: float = 5.0  # [8] calibrated
-    plant_friction_N: float = 1.0  # [2] estimate, Coulomb
-    obstacle_friction_N: float = 1.0  # [2] estimate, Coulomb
-    timestep_s: float = 1.0e-4  # [1]
-    sensor_standoff_m: float = 0.007  # [5] element faces to the plate's front face (calibrated)
+    plant_mass_kg: float = field(0.5, "plant table's moving mass (paper, Sec. IV-C) [3]",
+                                 gt=0, le=100)
+    obstacle_mass_kg: float = field(0.229, "obstacle table's moving mass [6]", gt=0, le=100)
+    contact_stiffness_N_m: float = field(1.0e4, "stiffness of the hemisphere's compliance [8]",
+                                         gt=0, le=1e8)
+    contact_damping_N_s_m: float = field(5.0, "damping of the hemisphere's compliance [8]",
+                                         ge=0, le=1e5)
+    plant_friction_N: float = field(1.0, "plant guide's Coulomb friction (estimate) [2]",
+                                    ge=0, le=100)
+    obstacle_friction_N: float = field(1.0, "obstacle guide's Coulomb friction (estimate) [2]",
+                                       ge=0, le=100)
+    timestep_s: float = field(1.0e-4, "physics step; must divide the control period [1]",
+                              gt=0, le=0.01)
+    sensor_standoff_m: float = field(0.007, "element faces to the plate's front face [5]",
+                                     gt=0, le=0.05)
 
     def validate(self) -> None:
-        for name in ("plant_mass_kg", "obstacle_mass_kg", "contact_stiffness_N_m", "timestep_s",
-                     "sensor_standoff_m"):
-            if not getattr(self, name) > 0:
-                raise UserError(f"rig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("contact_damping_N_s_m", "plant_friction_N", "obstacle_friction_N"):
-            if getattr(self, name) < 0:
-                raise UserError(f"rig.{name} must be >= 0, got {getattr(self, name)}")
+        """Kept for callers: the bounds are checked when the parameters are made."""
 
 
 class Rig:

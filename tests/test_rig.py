@@ -71,7 +71,9 @@ def test_force_sensor_reads_the_compression():
 
 
 def test_bad_parameters_are_rejected():
-    from paci_mujoco.errors import UserError
-
-    with pytest.raises(UserError, match="obstacle_mass_kg"):
-        Rig(RigParams(obstacle_mass_kg=-1.0))
+    # The bounds are checked when the parameters are made (pydantic's ValidationError is a
+    # ValueError); a scenario file turns the same check into one UserError line.
+    with pytest.raises(ValueError, match="obstacle_mass_kg"):
+        RigParams(obstacle_mass_kg=-1.0)
+    with pytest.raises(ValueError, match="timestep_s"):
+        RigParams(timestep_s=float("nan"))

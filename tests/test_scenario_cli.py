@@ -35,7 +35,7 @@ def test_every_scenario_loads_and_accepts_the_documented_keys(path):
     ({"sensor.ideal": 1}, "true or false"),
     ({"scenario.model": "missing.xml"}, "no such model file"),
     ({"scenario.situation": "e"}, "one of a, b, c, d"),
-    ({"scenario.trials": 0}, ">= 1"),
+    ({"scenario.trials": 0}, r"'scenario.trials' must be an integer in \[1, "),
 ])
 def test_bad_values_name_the_key(over, words):
     with pytest.raises(UserError, match=words):

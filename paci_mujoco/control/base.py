@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import NamedTuple, Protocol, runtime_checkable
 
 from paci_mujoco.control.modes import DriverMode
@@ -91,12 +92,10 @@ class Controller(Protocol):
 
 def check_finite(part: str, name: str, value: float) -> float:
     """Return ``float(value)``; raise ControllerError naming ``part`` and ``name`` if not finite."""
-    if isinstance(value, bool):
+    # A number, never a bool or text ("1"), however float() would read it.
+    if isinstance(value, bool | str | bytes) or not isinstance(value, numbers.Real):
         raise ControllerError(f"{part}: {name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ControllerError(f"{part}: {name} must be a number, got {value!r}") from None
+    v = float(value)
     if not math.isfinite(v):
         raise ControllerError(f"{part}: {name} must be finite, got {v}")
     return v
