@@ -1,9 +1,18 @@
-"""The `paci-mujoco` command line. Exit status 0 on success, 2 on bad input, 1 otherwise."""
+"""The `paci-mujoco` command line.
+
+Exit status: 0 done; 1 the run failed (its physics diverged, a trial raised); 2 bad input (one
+line on stderr naming the file, the key or the flag, and what is allowed); 128 + N when stopped
+by signal N (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP), with the logs written so far
+kept under names that say they are incomplete.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import signal
 import statistics
 import sys
 import time
@@ -14,7 +23,8 @@ from paci_mujoco.errors import UserError
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2
-        raise UserError(f"{self.prog}: {message}")
+        sub = self.prog.removeprefix("paci-mujoco").strip()
+        raise UserError(f"{sub}: {message}" if sub else message)
 
 
 def _parse_sets(items: list[str]) -> dict:
@@ -29,14 +39,39 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
+def _finite_or_none(x):
+    """A number for JSON: None where it is missing or not finite (JSON has no NaN)."""
+    import math
+
+    if x is None or isinstance(x, bool):
+        return x
+    return float(x) if math.isfinite(x) else None
+
+
+def _summary(peaks: list) -> tuple:
+    """Mean and SD of the trials that had a contact; None for both without one."""
+    got = [p for p in peaks if p is not None]
+    if not got:
+        return None, None
+    return statistics.fmean(got), (statistics.stdev(got) if len(got) > 1 else 0.0)
+
+
 def cmd_run(a) -> int:
     from paci_mujoco.analysis.metrics import trial_metrics
-    from paci_mujoco.scenario import load_scenario
+    from paci_mujoco.outputs import RunLogs, check_output_file
+    from paci_mujoco.scenario import check_run, load_scenario
     from paci_mujoco.sim import Simulation
 
     overrides = _parse_sets(a.set)
+    if a.calibration:
+        overrides = {"scenario.calibration": str(Path(a.calibration).resolve()), **overrides}
+    check_run("run", trials=a.trials, seed=a.seed)
+    if a.mcap:
+        check_output_file(a.mcap, "--mcap")
+    if a.rerun_save:
+        check_output_file(a.rerun_save, "--rerun-save")
     sc = load_scenario(a.scenario, overrides)
-    trials = a.trials or sc.trials
+    trials = a.trials if a.trials is not None else sc.trials
     seed = a.seed if a.seed is not None else sc.seed
     recordings = None  # one Rerun recording per trial
     if a.rerun or a.rerun_save or a.rerun_connect:
@@ -49,57 +84,93 @@ def cmd_run(a) -> int:
                                          seed0=seed)
         except UserError as e:
             print(f"paci-mujoco: {e}; simulating without Rerun", file=sys.stderr)
+    logs = RunLogs(a.mcap, trials) if a.mcap else None
     out = []
-    for k in range(trials):
-        on_chunk = None
-        st = None
-        if recordings is not None:
-            st = recordings.trial(k, seed + k)
-            on_chunk = st.on_chunk
-        sim = Simulation(sc, seed=seed + k, rays_rate_hz=50.0 if recordings else 0.0,
-                         on_chunk=on_chunk)
-        if a.viewer:
-            sim.on_chunk = _with_viewer(sim, on_chunk)
-        try:
-            r = sim.run()
-        except BaseException:
+    try:
+        for k in range(trials):
+            on_chunk = None
+            st = None
             if recordings is not None:
-                st.close(sim.partial_result())
-                kept = recordings.abort()
-                if kept:
-                    print("paci-mujoco: the run did not finish; its Rerun recordings are marked "
-                          "incomplete: " + ", ".join(map(str, kept)), file=sys.stderr)
-            if a.mcap:
-                from paci_mujoco.record.mcap_log import write_mcap
-
-                write_mcap(_trial_path(a.mcap, k, trials), sim.partial_result(),
-                           attachments=_attachments(sc))
-            raise
-        if st is not None:
-            st.close(r)
-        if a.mcap:
-            from paci_mujoco.record.mcap_log import write_mcap
-
-            write_mcap(_trial_path(a.mcap, k, trials), r, attachments=_attachments(sc))
-        met = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"])
-        out.append({"seed": seed + k, "peak_force_N": met.peak_force_N,
-                    "precontact_displacement_m": met.precontact_displacement_m,
-                    "second_peak": met.second_peak, "contact_time_s": met.contact_time_s})
+                st = recordings.trial(k, seed + k)
+                on_chunk = st.on_chunk
+            sim = Simulation(sc, seed=seed + k, rays_rate_hz=50.0 if recordings else 0.0,
+                             on_chunk=on_chunk)
+            if a.viewer:
+                sim.on_chunk = _with_viewer(sim, on_chunk)
+            try:
+                r = sim.run()
+            except BaseException:
+                if recordings is not None:
+                    with contextlib.suppress(Exception):
+                        st.close(sim.partial_result())
+                    kept = recordings.abort()
+                    recordings = None
+                    if kept:
+                        print("paci-mujoco: the run did not finish; its Rerun recordings are "
+                              "marked incomplete: " + ", ".join(map(str, kept)), file=sys.stderr)
+                if logs is not None:
+                    _write_log(logs, k, sim.partial_result(), sc)
+                raise
+            if st is not None:
+                st.close(r)
+            if logs is not None:
+                try:
+                    _write_log(logs, k, r, sc)
+                except BaseException:  # interrupted while writing: keep what the trial gave
+                    r.meta["complete"] = False
+                    with contextlib.suppress(BaseException):
+                        _write_log(logs, k, r, sc)
+                    raise
+            met = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"],
+                                gap_m=r.meas.get("gap_m"))
+            out.append({"seed": seed + k, "peak_force_N": _finite_or_none(met.peak_force_N),
+                        "precontact_displacement_m":
+                            _finite_or_none(met.precontact_displacement_m),
+                        "second_peak": met.second_peak,
+                        "contact_time_s": _finite_or_none(met.contact_time_s)})
+    except BaseException as e:
+        if recordings is not None:
+            with contextlib.suppress(Exception):
+                recordings.abort()
+        if logs is not None:
+            paths = logs.abandon()
+            if paths:  # said on the error's own line (main prints it)
+                e.paci_note = ("the run did not finish; its logs so far are kept as "
+                               + ", ".join(map(str, paths)))
+        raise
+    written = logs.commit() if logs is not None else []
     if recordings is not None and (saved := recordings.finish()):
         print("paci-mujoco: wrote " + ", ".join(map(str, saved)), file=sys.stderr)
-    peaks = [t["peak_force_N"] for t in out]
+    mean, sd = _summary([t["peak_force_N"] for t in out])
     doc = {"scenario": str(a.scenario), "overrides": overrides, "trials": out,
-           "peak_force_mean_N": statistics.fmean(peaks),
-           "peak_force_sd_N": statistics.stdev(peaks) if len(peaks) > 1 else 0.0}
+           "peak_force_mean_N": mean, "peak_force_sd_N": sd,
+           "n_contact": sum(t["peak_force_N"] is not None for t in out),
+           "logs": [str(p) for p in written]}
     if a.json:
-        print(json.dumps(doc))
+        print(json.dumps(doc, allow_nan=False))
     else:
         for t in out:
+            if t["peak_force_N"] is None:
+                print(f"seed {t['seed']}: no contact within duration_s ({sc.duration_s:g} s)")
+                continue
             print(f"seed {t['seed']}: peak contact force {t['peak_force_N']:.3f} N, "
                   f"pre-contact displacement {1e3 * t['precontact_displacement_m']:.1f} mm, "
                   f"second peak {'yes' if t['second_peak'] else 'no'}")
-        print(f"mean {doc['peak_force_mean_N']:.3f} N, SD {doc['peak_force_sd_N']:.3f} N")
+        if mean is None:
+            print(f"no contact in any of the {len(out)} trials")
+        else:
+            print(f"mean {mean:.3f} N, SD {sd:.3f} N"
+                  + (f" (over the {doc['n_contact']} trials with contact)"
+                     if doc["n_contact"] < len(out) else ""))
+        if written:
+            print("wrote " + ", ".join(map(str, written)))
     return 0
+
+
+def _write_log(logs, k: int, result, sc) -> None:
+    from paci_mujoco.record.mcap_log import write_mcap
+
+    logs.write(k, lambda tmp: write_mcap(tmp, result, attachments=_attachments(sc)))
 
 
 def _with_viewer(sim, on_chunk):
@@ -127,11 +198,6 @@ def _with_viewer(sim, on_chunk):
             on_chunk(s, a, b)
 
     return chunk
-
-
-def _trial_path(path: str, k: int, n: int) -> Path:
-    p = Path(path)
-    return p if n == 1 else p.with_name(f"{p.stem}_trial{k}{p.suffix}")
 
 
 def _attachments(sc) -> dict:
@@ -324,33 +390,42 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="paci-mujoco", description=__doc__)
     p.add_argument("--version", action="version", version=_version_line(),
                    help="print the version (and MuJoCo's, Rerun's, NumPy's) and exit")
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser, metavar="COMMAND")
     r = sub.add_parser("run", help="run a scenario file (or a shipped scenario by name)")
-    r.add_argument("scenario", help="a scenario file, or the name of a shipped one (see "
-                   "`paci-mujoco scenarios`)")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    r.add_argument("--trials", type=int)
-    r.add_argument("--seed", type=int)
-    r.add_argument("--mcap")
+    r.add_argument("scenario", help="a scenario file (TOML; keys in scenarios/README.md), or "
+                   "the name of a shipped one (see `paci-mujoco scenarios`)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. controller.gp=0.8 (repeatable)")
+    r.add_argument("--trials", type=int, help="number of trials (default: the file's "
+                   "scenario.trials); trial k uses seed + k")
+    r.add_argument("--seed", type=int, help="seed of the first trial (default: the file's)")
+    r.add_argument("--calibration", metavar="FILE", help="a calibration file written by "
+                   "`paci-mujoco calibrate` (same as --set scenario.calibration=FILE)")
+    r.add_argument("--mcap", metavar="PATH.mcap", help="write an MCAP log (several trials: "
+                   "PATH_trial0.mcap, ...; an interrupted run: PATH.incomplete.mcap)")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--rerun", action="store_true")
-    g.add_argument("--rerun-save", metavar="PATH.rrd")
-    g.add_argument("--rerun-connect", metavar="URL")
-    r.add_argument("--viewer", action="store_true")
-    r.add_argument("--json", action="store_true")
+    g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer it spawns")
+    g.add_argument("--rerun-save", metavar="PATH.rrd", help="write a Rerun recording")
+    g.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer")
+    r.add_argument("--viewer", action="store_true", help="open MuJoCo's passive viewer (needs "
+                   "a display; without one, a line says so and the run goes on)")
+    r.add_argument("--json", action="store_true", help="print one JSON object (null for what "
+                   "a trial without contact does not have)")
     r.set_defaults(func=cmd_run)
     r = sub.add_parser("reproduce", help="every experiment of the paper")
-    r.add_argument("--out", default="out")
-    r.add_argument("--jobs", type=int, default=1)
-    r.add_argument("--quick", action="store_true")
+    r.add_argument("--out", default="out", help="folder for report.md, results.json and the "
+                   "figures, replaced as one unit (default: out)")
+    r.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    r.add_argument("--quick", action="store_true", help="one trial per condition, no logs")
     r.set_defaults(func=cmd_reproduce)
     r = sub.add_parser("inspect", help="metrics from an MCAP log")
-    r.add_argument("recording")
-    r.add_argument("--baseline")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("recording", help="an MCAP log written by run --mcap or reproduce")
+    r.add_argument("--baseline", metavar="OTHER.mcap", help="a log to compute the reduction "
+                   "effect against")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_inspect)
     r = sub.add_parser("view", help="an MCAP log in the Rerun viewer")
-    r.add_argument("recording")
+    r.add_argument("recording", help="an MCAP log written by run --mcap or reproduce")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--save", metavar="PATH.rrd",
                    help="write a Rerun recording instead of opening a viewer (headless machines)")
@@ -358,35 +433,41 @@ def build_parser() -> argparse.ArgumentParser:
                    help="send to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     r.set_defaults(func=cmd_view)
     r = sub.add_parser("design", help="transition condition and admittance part (Sec. VI-A)")
-    r.add_argument("--omega-i", type=float, required=True)
-    r.add_argument("--zeta-i", type=float, required=True)
-    r.add_argument("--m", type=float, default=0.5)
-    r.add_argument("--margin", type=float, default=0.2)
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--omega-i", type=float, required=True, help="impedance part's natural "
+                   "angular frequency, rad/s")
+    r.add_argument("--zeta-i", type=float, required=True, help="impedance part's damping ratio")
+    r.add_argument("--m", type=float, default=0.5, help="plant mass, kg (default 0.5)")
+    r.add_argument("--margin", type=float, default=0.2, help="relative margin inside the "
+                   "condition (default 0.2)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_design)
     r = sub.add_parser("calibrate", help="re-fit the free parameters to the calibration set")
-    r.add_argument("--out")
-    r.add_argument("--max-nfev", type=int, default=40)
+    r.add_argument("--out", default="calibration.toml", help="the calibration file to write "
+                   "(default ./calibration.toml; the package's own file is never changed); use "
+                   "it with run --calibration FILE or scenario.calibration")
+    r.add_argument("--max-nfev", type=int, default=40, help="most function evaluations of the "
+                   "least-squares fit (default 40)")
     r.set_defaults(func=cmd_calibrate)
     r = sub.add_parser("characterize", help="fit eq:xi to the emulated sensor")
     r.add_argument("--out", help="PNG of output against distance for the eight colours")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_characterize)
     r = sub.add_parser("residual-study",
                        help="re-calibrate for each calibration residual and predict Table III")
     r.add_argument("--residuals", help="comma-separated residuals in V (default: 2 mV, then "
                    "0.05 to 0.5 V in steps of 0.05)")
-    r.add_argument("--trials", type=int, default=3)
-    r.add_argument("--jobs", type=int, default=1)
-    r.add_argument("--out", default="out/residual_study")
+    r.add_argument("--trials", type=int, default=3, help="trials per condition (default 3)")
+    r.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    r.add_argument("--out", default="out/residual_study", help="output folder (default "
+                   "out/residual_study)")
     r.set_defaults(func=cmd_residual_study)
 
     r = sub.add_parser("scenarios", help="list the shipped scenarios (run them by name)")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_scenarios)
     r = sub.add_parser("bench", help="closed loop against bare MuJoCo")
-    r.add_argument("--repeats", type=int, default=5)
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--repeats", type=int, default=5, help="repeats per measurement (default 5)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_bench)
     from paci_mujoco.sweep import add_parsers as add_sweep_parsers
 
@@ -394,19 +475,67 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT, SIGTERM or SIGHUP: unwinds like Ctrl-C (logs are kept, marked incomplete)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signum)
+
+
+def _install_signal_handlers() -> dict:
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError, OSError):  # not the main thread: leave them
+            previous[sig] = signal.signal(sig, _raise_interrupted)
+    return previous
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit status: 0 done, 1 the run failed (e.g. its physics diverged), 2 bad input,
+    128 + N killed by signal N (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP)."""
+    from paci_mujoco.divergence import Diverged
     from paci_mujoco.threads import single_threaded_blas
 
     single_threaded_blas()
+    previous = _install_signal_handlers()
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        argv = sys.argv[1:] if argv is None else argv
+        if not argv:
+            parser.print_help()
+            return 0
+        args = parser.parse_args(argv)
         return args.func(args)
     except UserError as e:
-        print(f"paci-mujoco: {e}", file=sys.stderr)
+        print(f"paci-mujoco: {_one_line(e)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("paci-mujoco: interrupted", file=sys.stderr)
+    except Diverged as e:
+        print(f"paci-mujoco: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", signal.SIGINT)
+        with contextlib.suppress(Exception):
+            print(f"paci-mujoco: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + int(signum)
+    except BrokenPipeError:  # `paci-mujoco inspect ... | head`: the reader left; end quietly
+        with contextlib.suppress(OSError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    finally:
+        for sig, handler in previous.items():
+            with contextlib.suppress(ValueError, OSError, TypeError):
+                signal.signal(sig, handler)
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text.removeprefix("paci-mujoco: ")
 
 
 if __name__ == "__main__":

@@ -335,10 +335,13 @@ def _relative_file(value: str | None, where: str, key: str, what: str) -> str | 
 
 def check_run(where: str, *, trials: int | None = None, seed: int | None = None) -> None:
     """The command line's --trials and --seed, with the bounds of the scenario keys."""
-    if trials is not None:
-        build(ScenarioSection, {"trials": trials}, where, "scenario")
-    if seed is not None:
-        build(ScenarioSection, {"seed": seed}, where, "scenario")
+    for flag, key, value in (("--trials", "trials", trials), ("--seed", "seed", seed)):
+        if value is not None:
+            try:
+                build(ScenarioSection, {key: value}, where, "scenario")
+            except UserError:
+                raise UserError(f"{where}: {flag} must be "
+                                f"{allowed_text(ScenarioSection, key)}, got {value!r}") from None
 
 
 @functools.lru_cache(maxsize=16)

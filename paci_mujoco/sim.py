@@ -29,6 +29,7 @@ from paci_mujoco.control.base import Command, Controller, Observation
 from paci_mujoco.control.modes import DriverMode
 from paci_mujoco.control.trajectory import Constant, MinimumJerk
 from paci_mujoco.control.virtual_force import ViscousVirtualForce
+from paci_mujoco.divergence import DivergenceGuard
 from paci_mujoco.drivers import MotorDriver
 from paci_mujoco.materials import obstacle_paint
 from paci_mujoco.result import SimResult
@@ -485,6 +486,8 @@ class Simulation:
         self.plant_driver.set_mode(DriverMode.POSITION)
         self.plant_driver.apply(self.s * sc.plant.start_x_m, self.period)
         self.complete = False
+        self._guard = DivergenceGuard(m, d)  # a diverged state stops the run (divergence.py)
+        self._guard_next = 0
         self._state = "running"
 
     def advance(self, ticks: int = 1) -> int:
@@ -505,6 +508,20 @@ class Simulation:
         m, d = self.rig.model, self.rig.data
         end = min(self.n_ticks, self._ticks_done + ticks)
         ran = 0
+        with self._guard.capturing():
+            ran = self._advance_to(end)
+        if self._ticks_done >= self._guard_next or self._ticks_done == self.n_ticks:
+            self._guard_next = self._ticks_done + self.chunk_ticks
+            try:
+                self._guard.check(d, min(self._ticks_done * self.spt, self.n_steps) * self.dt)
+            except BaseException:
+                self._state = "failed"
+                raise
+        return ran
+
+    def _advance_to(self, end: int) -> int:
+        m, d = self.rig.model, self.rig.data
+        ran = 0
         while self._ticks_done < end:
             stop = end
             if self.on_chunk is not None:
@@ -516,6 +533,11 @@ class Simulation:
                         if self._error is not None:
                             self._state = "failed"
                             raise self._error
+                        try:
+                            self._guard.tick(d, min((k + 1) * self.spt, self.n_steps) * self.dt)
+                        except BaseException:
+                            self._state = "failed"
+                            raise
                         self._ticks_done = k + 1
                         ran += 1
             else:
@@ -532,6 +554,7 @@ class Simulation:
         steps with no Python in the loop, then one copy of their rows from the history."""
         m, d, spt, n_steps = self.rig.model, self.rig.data, self.spt, self.n_steps
         cb, set_cb, step = self._history_callback, mujoco.set_mjcb_control, mujoco.mj_step
+        guard_tick, dt = self._guard.tick, self.dt
         first = self._ticks_done
         previous = mujoco.get_mjcb_control()
         try:
@@ -550,6 +573,7 @@ class Simulation:
                     raise self._error
                 if count > 1:
                     step(m, d, nstep=count - 1)
+                guard_tick(d, (i + count) * dt)
                 self._copy_history(i, count)
                 self._i = i + count
                 self._ticks_done = k + 1
@@ -626,7 +650,7 @@ class Simulation:
         ctrl = {name: self._ctrl_rows[:k, j].copy() for j, name in enumerate(self._ctrl_names)}
         from paci_mujoco.analysis.metrics import contact_index
 
-        i0 = contact_index(meas["contact_force_N"])
+        i0 = contact_index(meas["contact_force_N"], gap_m=meas["gap_m"])
         meta = {
             "scenario": self.sc.as_dict(),
             "seed": self.seed,

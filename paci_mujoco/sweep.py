@@ -147,7 +147,8 @@ def evaluate(task: Task) -> dict:
     try:
         sc = scenario_from_dict(task.raw, where=task.where, overrides=task.overrides)
         r = Simulation(sc, seed=task.seed).run()
-        m = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"])
+        m = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"],
+                          gap_m=r.meas.get("gap_m"))
     except Exception as e:  # one failing point must not lose a thousand others
         return {"error": f"{type(e).__name__}: {e}"}
     return {"peak_force_N": m.peak_force_N, "max_force_N": m.max_force_N,

@@ -84,7 +84,8 @@ def test_a_bad_scenario_file_does_not_overwrite_an_existing_log(tmp_path: Path):
 
 
 def test_an_interrupted_run_leaves_a_readable_log_marked_incomplete(tmp_path, monkeypatch):
-    """Ctrl-C in the middle of `run --mcap`: the log is finished, readable, marked incomplete."""
+    """Ctrl-C in the middle of `run --mcap`: exit 130; the log is finished, readable, marked
+    incomplete, and beside the target under a name that says so."""
     from paci_mujoco import cli, sim
     from paci_mujoco.record.mcap_log import read_mcap
 
@@ -97,13 +98,15 @@ def test_an_interrupted_run_leaves_a_readable_log_marked_incomplete(tmp_path, mo
 
     monkeypatch.setattr(sim.Simulation, "_obstacle_program", interrupt)
     log = tmp_path / "run.mcap"
+    log.write_bytes(b"a previous complete log")
     rc = cli.main(["run", str(SCENARIO_DIR / "situation_c.toml"), "--trials", "1",
                    "--mcap", str(log)])
-    assert rc == 1
-    r = read_mcap(log)
+    assert rc == 130
+    assert log.read_bytes() == b"a previous complete log"
+    r = read_mcap(tmp_path / "run.incomplete.mcap")
     assert r.meta["complete"] is False
     assert 0.04 < r.meas["t_s"][-1] < 0.06
-    assert not list(tmp_path.glob("*.tmp*"))
+    assert not list(tmp_path.glob("*.tmp*")) and not list(tmp_path.glob(".*"))
 
 
 def test_inspect_rejects_a_file_that_is_not_a_recording(tmp_path):

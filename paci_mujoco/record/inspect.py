@@ -13,7 +13,8 @@ from paci_mujoco.result import SimResult
 
 def _metrics(result: SimResult) -> dict[str, Any]:
     m = result.meas
-    return trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"]).as_dict()
+    return trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"],
+                         gap_m=m.get("gap_m")).as_dict()
 
 
 def inspect_recording(
@@ -55,7 +56,8 @@ def inspect_recording(
             "path": str(baseline),
             "peak_force_N": base_peak,
             "reduction_effect_pct": (
-                reduction_effect_pct(base_peak, out["peak_force_N"]) if base_peak > 0 else None
+                reduction_effect_pct(base_peak, out["peak_force_N"])
+                if base_peak and out["peak_force_N"] is not None else None
             ),
         }
     return out
@@ -86,19 +88,23 @@ def format_inspection(d: dict[str, Any]) -> str:
             f"{d['duration_s']:.4f} s, {d['n_samples']} samples"
             + (f" at {rate:.0f} Hz" if rate else ""),
         ),
-        row("impact force (first peak)", f"{d['peak_force_N']:.3f} N"),
+        row("impact force (first peak)", "none (no contact within the record)"
+            if d["peak_force_N"] is None else f"{d['peak_force_N']:.3f} N"),
         row("max force", f"{d['max_force_N']:.3f} N"),
         row(
             "contact at",
             "no contact" if d["contact_time_s"] is None else f"{d['contact_time_s']:.4f} s",
         ),
-        row("pre-contact displacement", f"{1e3 * d['precontact_displacement_m']:+.3f} mm"),
+        row("pre-contact displacement", "n/a" if d["precontact_displacement_m"] is None
+            else f"{1e3 * d['precontact_displacement_m']:+.3f} mm"),
         row("second peak", "yes" if d["second_peak"] else "no"),
     ]
     base = d.get("baseline")
     if base is not None:
         effect = base["reduction_effect_pct"]
-        lines.append(row("baseline impact force", f"{base['peak_force_N']:.3f} N ({base['path']})"))
+        bp = base["peak_force_N"]
+        lines.append(row("baseline impact force", ("none (no contact)" if bp is None
+                                                   else f"{bp:.3f} N") + f" ({base['path']})"))
         lines.append(
             row(
                 "reduction effect",

@@ -29,16 +29,20 @@ import json
 import os
 import struct
 import tempfile
+import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zstandard
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Chunk, DataEnd
+from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
 from mcap.writer import CompressionType
 from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.writer import Writer
@@ -431,8 +435,10 @@ def write_mcap(
     tmp = Path(tmp_name)
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would outlive the rename
-        with os.fdopen(fd, "wb") as f:
+        with os.fdopen(fd, "w+b") as f:
             _write(f, result, dict(attachments or {}))
+            f.flush()
+            seal_data_crc(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -453,7 +459,83 @@ def write_mcap(
 
 
 # What a truncated or foreign-but-MCAP file can raise while being read.
-_DAMAGE = (McapError, EOFError, OSError, ValueError, KeyError, struct.error, DecodeError)
+_DAMAGE = (McapError, EOFError, OSError, ValueError, KeyError, IndexError, struct.error,
+           DecodeError, zstandard.ZstdError, UnicodeDecodeError, MemoryError)
+_FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
+
+
+_DATA_END_LEN = 1 + 8 + 4  # opcode 0x0F, length (4), data_section_crc
+
+
+def seal_data_crc(f: Any) -> None:
+    """Fill in the data section's CRC of a finished MCAP file (open for reading and writing).
+
+    The writers leave DataEnd's `data_section_crc` at 0 ("not computed"), which leaves the
+    metadata, the attachments and the chunk records' own fields unprotected. This computes the
+    CRC32 of every byte before DataEnd, as the MCAP specification defines it, and writes it in
+    place, whatever encoder wrote the file."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    f.seek(size - len(_MCAP_MAGIC) - _FOOTER_LEN)
+    summary_start = struct.unpack("<Q", f.read(_FOOTER_LEN)[9:17])[0]
+    end = summary_start if summary_start else size - len(_MCAP_MAGIC) - _FOOTER_LEN
+    at = end - _DATA_END_LEN
+    f.seek(at)
+    head = f.read(_DATA_END_LEN)
+    if head[0] != 0x0F or struct.unpack("<Q", head[1:9])[0] != 4:
+        raise ValueError("no DataEnd record before the summary: not a finished MCAP file")
+    f.seek(0)
+    crc, left = 0, at
+    while left:
+        block = f.read(min(left, 1 << 20))
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    f.seek(at + 9)
+    f.write(struct.pack("<I", crc))
+
+
+def verify_mcap(f: Any, path: Path) -> None:
+    """Check every CRC the file stores, before any of it is trusted: each chunk's (over its
+    decompressed records), the data section's (everything before the summary, metadata and
+    attachments included) and the summary's. A mismatch, a truncation or a record that does
+    not parse is one UserError line; the stream is rewound afterwards."""
+    f.seek(0)
+    try:
+        data_end_seen = False
+        for record in StreamReader(f, emit_chunks=True, validate_crcs=True,
+                                   record_size_limit=1 << 31).records:
+            if isinstance(record, Chunk):
+                get_chunk_data_stream(record, validate_crc=True)
+            elif isinstance(record, DataEnd):
+                data_end_seen = True
+        if not data_end_seen:
+            raise McapError("no data end record")
+        _check_summary_crc(f)
+    except UserError:
+        raise
+    except CRCValidationError as e:
+        raise UserError(f"{path}: damaged MCAP file (a CRC does not match: {e})") from None
+    except _DAMAGE as e:
+        detail = " ".join(str(e).split())[:200] or type(e).__name__
+        raise UserError(f"{path}: damaged MCAP file ({type(e).__name__}: {detail})") from None
+    finally:
+        f.seek(0)
+
+
+def _check_summary_crc(f: Any) -> None:
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    f.seek(size - len(_MCAP_MAGIC) - _FOOTER_LEN)
+    footer = f.read(_FOOTER_LEN)
+    summary_start, _offsets, summary_crc = struct.unpack("<QQI", footer[9:])
+    if summary_start == 0 or summary_crc == 0:
+        return
+    f.seek(summary_start)
+    covered = f.read(size - len(_MCAP_MAGIC) - 4 - summary_start)
+    actual = zlib.crc32(covered)
+    if actual != summary_crc:
+        raise McapError(f"the summary section's CRC is {actual:#010x}, the footer says "
+                        f"{summary_crc:#010x}")
 
 
 @contextlib.contextmanager
@@ -465,8 +547,8 @@ def _reading(path: Path) -> Iterator[Any]:
         except UserError:
             raise
         except _DAMAGE as e:
-            detail = str(e) or type(e).__name__
-            raise UserError(f"{path}: damaged MCAP file ({detail})") from e
+            detail = " ".join(str(e).split())[:200] or type(e).__name__
+            raise UserError(f"{path}: damaged MCAP file ({detail})") from None
 
 
 def _open_checked(path: Path) -> Any:
@@ -481,7 +563,11 @@ def _open_checked(path: Path) -> Any:
     if f.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
         f.close()
         raise UserError(f"{path}: not an MCAP file")
-    f.seek(0)
+    try:
+        verify_mcap(f, path)
+    except BaseException:
+        f.close()
+        raise
     return f
 
 

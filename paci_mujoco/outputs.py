@@ -1,0 +1,175 @@
+"""Output files that never lose what was there: checked up front, written whole or not at all.
+
+- `check_output_file(path, flag)`: before anything runs, the folder must exist and the target
+  must be a regular file or absent (never a folder, a device, a FIFO or a socket).
+- `atomic_write(path)`: a temporary file in the same folder, synced, renamed onto `path`; on
+  any failure (also Ctrl-C) the temporary file is removed and `path` is as it was.
+- `incomplete_path(path)`: where an interrupted run's log goes: ``X.mcap`` ->
+  ``X.incomplete.mcap``, beside the complete one, which it never replaces.
+- `RunLogs`: the logs of a multi-trial run as one unit (see its docstring).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import stat
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from paci_mujoco.errors import UserError
+
+
+def check_output_file(path: str | os.PathLike, flag: str) -> Path:
+    """`path` as a Path if a file may be written there; else one UserError line naming `flag`."""
+    p = Path(path)
+    if str(path) == "" or p.name in ("", ".", ".."):
+        raise UserError(f"{flag} {str(path)!r}: give a file name")
+    folder = p.parent
+    if not folder.is_dir():
+        raise UserError(f"{flag} {p}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {p}: the folder {folder} is not writable")
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        return p
+    except OSError as e:
+        raise UserError(f"{flag} {p}: cannot be checked ({e.strerror or e})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"{flag} {p}: is a folder; give a file name")
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"{flag} {p}: is not a regular file (a device, FIFO or socket); "
+                        "give a file name")
+    return p
+
+
+def check_output_dir(path: str | os.PathLike, flag: str) -> Path:
+    """A folder that is or can be made: its parent exists and it is not a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{flag} {p}: is a file, not a folder")
+    if not p.exists() and not p.parent.is_dir():
+        raise UserError(f"{flag} {p}: the folder {p.parent} does not exist")
+    return p
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+def temp_beside(path: Path) -> Path:
+    """A new, empty temporary file in `path`'s folder (hidden, ``.NAME.XXXX.tmp``)."""
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_UMASK)
+    os.close(fd)
+    return Path(name)
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[object]:
+    """Open a temporary file beside `path`; on success it replaces `path` (synced)."""
+    path = Path(path)
+    tmp = temp_beside(path)
+    try:
+        with open(tmp, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+
+
+def incomplete_path(path: str | os.PathLike) -> Path:
+    """``X.mcap`` -> ``X.incomplete.mcap`` (the name says the run was interrupted)."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}.incomplete{p.suffix}")
+
+
+class RunLogs:
+    """The logs of one run (one file per trial) handled as one unit.
+
+    Each trial's log is written under a hidden temporary name as soon as the trial ends.
+    - `commit()` (every trial done): the temporary files are renamed onto their names
+      (``X.mcap`` for one trial; ``X_trial0.mcap`` ... for several), and stale logs of an
+      earlier run of the same target (``X_trialK.mcap`` with K beyond this run's trials, and
+      leftover ``.incomplete`` logs) are removed, so the folder holds exactly this run's set.
+    - `abandon()` (interrupted or failed): every log of this run, finished trials and the
+      interrupted one, goes to ``X_trialK.incomplete.mcap`` (``X.incomplete.mcap`` for one
+      trial); the complete logs of earlier runs are left as they were.
+    Both return the paths written; no temporary file stays behind.
+    """
+
+    def __init__(self, target: str | os.PathLike, n_trials: int):
+        self.target = Path(target)
+        self.n = n_trials
+        self._tmp: dict[int, Path] = {}
+
+    def final_path(self, k: int) -> Path:
+        p = self.target
+        return p if self.n == 1 else p.with_name(f"{p.stem}_trial{k}{p.suffix}")
+
+    def write(self, k: int, writer: Callable[[Path], object]) -> None:
+        """`writer(tmp_path)` writes trial `k`'s log to a temporary path (atomically itself)."""
+        tmp = self._tmp.get(k)
+        if tmp is None:
+            tmp = self._tmp[k] = temp_beside(self.final_path(k))
+        writer(tmp)
+
+    def _stale(self) -> list[Path]:
+        p = self.target
+        pat = re.compile(re.escape(p.stem) + r"_trial(\d+)(\.incomplete)?" + re.escape(p.suffix)
+                         + r"$")
+        out = [incomplete_path(p)] if incomplete_path(p).exists() else []
+        for q in p.parent.iterdir():
+            m = pat.match(q.name)
+            if m and (m.group(2) or self.n == 1 or int(m.group(1)) >= self.n):
+                out.append(q)
+        return out
+
+    def commit(self) -> list[Path]:
+        stale = self._stale()
+        written = []
+        for k in sorted(self._tmp):
+            dest = self.final_path(k)
+            os.replace(self._tmp.pop(k), dest)
+            written.append(dest)
+        for q in stale:
+            if q not in written and (self.n > 1 or q.name.endswith(".incomplete" + q.suffix)):
+                with contextlib.suppress(FileNotFoundError):
+                    q.unlink()
+        _fsync_dir(self.target.parent)
+        return written
+
+    def abandon(self) -> list[Path]:
+        for q in self._stale():
+            if ".incomplete" in q.name:
+                with contextlib.suppress(FileNotFoundError):
+                    q.unlink()
+        written = []
+        for k in sorted(self._tmp):
+            tmp = self._tmp.pop(k)
+            if tmp.exists() and tmp.stat().st_size > 0:
+                dest = incomplete_path(self.final_path(k))
+                os.replace(tmp, dest)
+                written.append(dest)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+        _fsync_dir(self.target.parent)
+        return written
