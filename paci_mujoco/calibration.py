@@ -200,7 +200,6 @@ def nir_reflectances(rig_params, sensor_spec) -> dict[str, float]:
 def write_calibration(path: Path, fitted: dict, nir: dict, sensor: dict) -> None:
     """Write the calibration file atomically (a failed write leaves the old file as it was)."""
     import datetime
-    import os
 
     from paci_mujoco import __version__
 
@@ -224,7 +223,8 @@ def write_calibration(path: Path, fitted: dict, nir: dict, sensor: dict) -> None
     lines += ["", "[sensor]"] + [f"{k} = {v!r}" for k, v in sensor.items()]
     lines += ["", "# From Table III's reflectance ratios (calibration data).", "[nir_reflectance]"]
     lines += [f"{k} = {v:.6g}" for k, v in nir.items()]
-    tmp = path.with_suffix(".toml.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    from paci_mujoco.outputs import atomic_write
+
+    with atomic_write(path, "w") as f:  # a unique temporary name, removed on any failure
+        f.write("\n".join(lines) + "\n")
     clear_cache()

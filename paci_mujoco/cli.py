@@ -287,7 +287,16 @@ def cmd_calibrate(a) -> int:
         write_calibration,
     )
     from paci_mujoco.experiments import SCENARIO_DIR
+    from paci_mujoco.outputs import check_output_file
 
+    target = check_output_file(a.out, "--out")
+    package = CALIBRATION_FILE.parent.parent.resolve()
+    if target.resolve().is_relative_to(package):
+        raise UserError(f"--out {target}: is inside the installed package ({package}), which "
+                        "calibrate never changes; write it elsewhere and load it with run "
+                        "--calibration FILE or scenario.calibration")
+    if a.max_nfev < 1:
+        raise UserError(f"--max-nfev must be >= 1, got {a.max_nfev}")
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     fitted = fit_mechanics(SCENARIO_DIR, max_nfev=a.max_nfev, log=log)
     placement = fit_sensor_placement(SCENARIO_DIR, fitted["rig"], log=log)
@@ -297,7 +306,6 @@ def cmd_calibrate(a) -> int:
     rig = dataclasses.replace(cal.rig_params(), **fitted["rig"])
     sensor = dict(cal.sensor)
     nir = nir_reflectances(rig, dataclasses.replace(cal.sensor_spec(), **sensor))
-    target = Path(a.out) if a.out else CALIBRATION_FILE
     write_calibration(target, fitted, nir, sensor)
     print(f"wrote {target}: " + ", ".join(f"{k} = {v:.4g}" for k, v in fitted["rig"].items()))
     return 0
@@ -512,15 +520,16 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         return args.func(args)
     except UserError as e:
-        print(f"paci-mujoco: {_one_line(e)}", file=sys.stderr)
+        print(f"paci-mujoco: {_one_line(e)}{_note(e)}", file=sys.stderr)
         return 2
     except Diverged as e:
-        print(f"paci-mujoco: {e}", file=sys.stderr)
+        print(f"paci-mujoco: {_one_line(e)}{_note(e)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as e:
         signum = getattr(e, "signum", signal.SIGINT)
         with contextlib.suppress(Exception):
-            print(f"paci-mujoco: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+            print(f"paci-mujoco: interrupted ({signal.Signals(signum).name}){_note(e)}",
+                  file=sys.stderr)
         return 128 + int(signum)
     except BrokenPipeError:  # `paci-mujoco inspect ... | head`: the reader left; end quietly
         with contextlib.suppress(OSError):
@@ -531,6 +540,11 @@ def main(argv: list[str] | None = None) -> int:
         for sig, handler in previous.items():
             with contextlib.suppress(ValueError, OSError, TypeError):
                 signal.signal(sig, handler)
+
+
+def _note(e: BaseException) -> str:
+    note = getattr(e, "paci_note", None)
+    return f"; {note}" if note else ""
 
 
 def _one_line(e: BaseException) -> str:

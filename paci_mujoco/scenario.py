@@ -317,9 +317,13 @@ def _obstacle(section: dict, where: str) -> ObstacleSpec:
 def _calibrated(make, where: str):
     try:
         return make()
-    except (pydantic.ValidationError, TypeError) as e:
-        raise UserError(f"{where}: the calibration file holds a bad value: "
-                        f"{str(e).splitlines()[0]}") from None
+    except pydantic.ValidationError as e:
+        err = e.errors()[0]
+        key = ".".join(map(str, err["loc"]))
+        raise UserError(f"{where}: its calibration file holds a bad value: '{e.title}.{key}' = "
+                        f"{err.get('input')!r} ({err['msg'].lower()})") from None
+    except TypeError as e:
+        raise UserError(f"{where}: its calibration file holds an unknown key ({e})") from None
 
 
 def _relative_file(value: str | None, where: str, key: str, what: str) -> str | None:

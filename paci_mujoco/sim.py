@@ -161,7 +161,7 @@ class Simulation:
                              "with a sensor_law")
         self.sc = sc
         self.seed = sc.seed + trial if seed is None else seed
-        cal = load_calibration()
+        cal = load_calibration(sc.calibration)  # a user calibration (scenario.calibration)
         self.calibration = cal
         self.paint = obstacle_paint(sc.obstacle, cal.nir_reflectance)
         # The reference loop (a Python callback at every physics step) is the plain form the
@@ -505,9 +505,8 @@ class Simulation:
         ticks = int(ticks)
         if ticks < 0:
             raise ValueError(f"ticks must be >= 0, got {ticks}")
-        m, d = self.rig.model, self.rig.data
+        d = self.rig.data
         end = min(self.n_ticks, self._ticks_done + ticks)
-        ran = 0
         with self._guard.capturing():
             ran = self._advance_to(end)
         if self._ticks_done >= self._guard_next or self._ticks_done == self.n_ticks:

@@ -141,8 +141,10 @@ def test_a_plugin_that_fails_while_running_is_exit_2_and_one_line(tmp_path, case
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "t = 0.05" in lines[0], r.stderr
-    # What was recorded up to the failure is kept, marked incomplete.
-    assert pm.read_mcap(tmp_path / "x.mcap").meta["complete"] is False
+    # What was recorded up to the failure is kept, marked incomplete, beside the target under a
+    # name that says so (the same line names it).
+    assert "x.incomplete.mcap" in lines[0] and not (tmp_path / "x.mcap").exists()
+    assert pm.read_mcap(tmp_path / "x.incomplete.mcap").meta["complete"] is False
     # In process: the error names the plug-in, and MuJoCo's control callback is removed.
     sim = pm.Simulation(pm.load_scenario(path))
     with pytest.raises(PluginError, match=words):
