@@ -870,7 +870,8 @@ def cmd_sweep(a) -> int:
 
 def _add_backend_args(r) -> None:
     r.add_argument("--jobs", type=int, default=1, help="local processes (or local Ray CPUs)")
-    r.add_argument("--backend", choices=("local", "ray"), default="local")
+    r.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes (default) or Ray (the cluster extra)")
     r.add_argument("--address", help="a Ray cluster's address (with --backend ray)")
 
 

@@ -729,5 +729,5 @@ def add_parser(sub, add_backend_args) -> None:
     r.add_argument("--omega-a", action="store_true",
                    help="tune omega_a too, inside eq:omega_a_condition_best")
     r.add_argument("--trials", type=int, help="trials per condition (overrides the file)")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_tune)

@@ -1,0 +1,210 @@
+"""The validation boundary, no-contact and divergence handling, log safety and damaged logs.
+
+The expected outcomes come from the issue's list of defects: each bad input must be refused
+with one line naming its key, before anything is simulated."""
+
+import json
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from paci_mujoco.errors import UserError
+from paci_mujoco.paths import SCENARIO_DIR
+from paci_mujoco.scenario import README_BEGIN, README_END, key_tables, load_scenario
+
+PACIC = SCENARIO_DIR / "table4_pacic.toml"
+
+
+def _cli(*args, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "paci_mujoco.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout)
+
+
+# (override, words the one line must hold): the defects of the issue, one by one.
+BAD = [
+    ({"controller.gp": -1.0}, "'controller.gp' must be a number in [0, 100]"),
+    ({"controller.gp": float("nan")}, "'controller.gp'"),
+    ({"controller.gp": 1e30}, "'controller.gp'"),
+    ({"obstacle.speed_m_s": float("inf")}, "'obstacle.speed_m_s'"),
+    ({"obstacle.speed_m_s": 1e30}, "'obstacle.speed_m_s'"),
+    ({"obstacle.start_gap_m": float("nan")}, "'obstacle.start_gap_m'"),
+    ({"obstacle.start_gap_m": 0.25}, "start on its rail"),
+    ({"plant.start_x_m": 0.2}, "'plant.start_x_m' must be on the plant's rail"),
+    ({"sensor.noise_sd_V": float("inf")}, "'sensor.noise_sd_V'"),
+    ({"driver.position_kp_N_m": float("nan")}, "'driver.position_kp_N_m'"),
+    ({"driver.velocity_kv_N_s_m": float("nan")}, "'driver.velocity_kv_N_s_m'"),
+    ({"sensor.cutoff_hz": 5000.0}, "Nyquist"),
+    ({"sensor.cutoff_hz": 6000.0}, "Nyquist"),
+    ({"rig.timestep_s": 0}, "'rig.timestep_s' must be a number in (0, "),
+    ({"scenario.control_rate_hz": 0.001}, "'scenario.control_rate_hz'"),
+    ({"scenario.control_rate_hz": 3000.0}, "whole number of physics steps"),
+    ({"sensor.n_rays": 100000000}, "'sensor.n_rays' must be an integer in [1, 20000]"),
+    ({"scenario.duration_s": 1e6}, "'scenario.duration_s'"),
+    ({"scenario.duration_s": 3000.0}, "buffers"),
+    ({"scenario.trials": 1.5}, "'scenario.trials' must be an integer"),
+    ({"scenario.trials": True}, "'scenario.trials' must be an integer"),
+    ({"scenario.seed": 1.5}, "'scenario.seed' must be an integer"),
+    ({"scenario.seed": -1}, "'scenario.seed'"),
+    ({"scenario.duration_s": "1"}, "'scenario.duration_s' must be a number"),
+    ({"scenario.duration_s": True}, "'scenario.duration_s' must be a number"),
+    ({"sensor.n_rays": 400.0}, "'sensor.n_rays' must be an integer"),
+    ({"rig.plant_mass_kg": True}, "'rig.plant_mass_kg' must be a number"),
+    ({"controller.M_a": True}, "M must be a number"),
+    ({"controller.M_a": "1"}, "M must be a number"),
+    ({"controller.omega_a": float("nan")}, "'controller.omega_a' must be a finite number"),
+    ({"obstacle.start_jitter_m": 0.2}, "'obstacle.start_jitter_m'"),
+]
+
+
+@pytest.mark.parametrize("over, words", BAD, ids=[next(iter(o)) + "=" + repr(next(iter(
+    o.values()))) for o, _ in BAD])
+def test_bad_values_are_refused_naming_the_key(over, words):
+    with pytest.raises(UserError) as e:
+        load_scenario(PACIC, over)
+    msg = str(e.value)
+    assert words in msg and "\n" not in msg, msg
+
+
+def test_text_in_the_scenario_table_a_binary_file_and_a_broken_model(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "text"\n')
+    with pytest.raises(UserError, match=r"\[scenario\] must be a table"):
+        load_scenario(p)
+    p.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(UserError, match="not a text file"):
+        load_scenario(p)
+    bad = tmp_path / "broken.xml"
+    bad.write_text("<mujoco><worldbody><body></mujoco>")
+    p.write_text(PACIC.read_text().replace('[scenario]\n', '[scenario]\nmodel = "broken.xml"\n'))
+    with pytest.raises(UserError, match="not a usable rig model"):
+        load_scenario(p)
+
+
+def test_readme_key_tables_are_generated_from_the_declarations():
+    text = (SCENARIO_DIR / "README.md").read_text()
+    a, b = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    assert text[a:b].strip() == key_tables().strip(), \
+        "regenerate with: python -m paci_mujoco.scenario"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", str(PACIC), "--trials", "0"], "--trials must be an integer in [1, 10000]"),
+    (["run", str(PACIC), "--trials", "-1"], "--trials"),
+    (["run", str(PACIC), "--seed", "-1"], "--seed"),
+    (["run", str(PACIC), "--mcap", "."], "--mcap '.'"),
+    (["run", str(PACIC), "--mcap", "sub"], "is a folder"),
+    (["run", str(PACIC), "--mcap", "/dev/null"], "not a regular file"),
+    (["run", str(PACIC), "--mcap", "no/such/folder/x.mcap"], "does not exist"),
+    (["run", str(PACIC), "--set", "controller.gp=nan"], "'controller.gp'"),
+    (["run", str(PACIC), "--nonsense"], "unrecognized arguments"),
+])
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
+    (tmp_path / "sub").mkdir()
+    p = _cli(*args, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], p.stderr
+    assert "paci-mujoco: paci-mujoco" not in lines[0]
+
+
+def test_bare_command_prints_help_and_every_option_has_help():
+    from paci_mujoco.cli import build_parser
+
+    p = _cli()
+    assert p.returncode == 0 and "usage: paci-mujoco" in p.stdout
+    parser = build_parser()
+    subs = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    missing = [f"{name} {a.dest}" for name, sp in subs.choices.items() for a in sp._actions
+               if a.help is None]
+    assert not missing, missing
+
+
+def test_no_contact_is_null_in_json_and_said_in_words():
+    """A receding obstacle (+0.3 m/s) never touches: no peak (the force sensor's start-up
+    reading of the attachment's inertia is not a contact)."""
+    args = ["run", str(PACIC), "--trials", "2", "--set", "obstacle.speed_m_s=0.3",
+            "--set", "scenario.duration_s=0.3"]
+    p = _cli(*args, "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout, parse_constant=lambda c: pytest.fail(f"JSON holds {c}"))
+    assert all(t["peak_force_N"] is None and t["contact_time_s"] is None for t in doc["trials"])
+    assert doc["peak_force_mean_N"] is None and doc["peak_force_sd_N"] is None
+    p = _cli(*args)
+    assert "no contact within duration_s" in p.stdout and " N," not in p.stdout
+
+
+def test_a_diverged_run_stops_with_one_line_and_no_result():
+    p = _cli("run", str(PACIC), "--trials", "1", "--json", "--set", "rig.timestep_s=0.0005",
+             "--set", "sensor.cutoff_hz=200", "--set", "rig.contact_stiffness_N_m=1e8")
+    assert p.returncode == 1 and p.stdout == "", p.stdout
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "diverged at t = " in lines[0] and "contact_compliance" in lines[0]
+
+
+def _good_log(tmp_path: Path) -> Path:
+    log = tmp_path / "run.mcap"
+    p = _cli("run", str(PACIC), "--trials", "1", "--set", "scenario.duration_s=0.2",
+             "--mcap", str(log))
+    assert p.returncode == 0, p.stderr
+    return log
+
+
+def test_bit_flips_anywhere_are_found_by_the_crcs(tmp_path):
+    from paci_mujoco.record.mcap_log import read_mcap
+
+    log = _good_log(tmp_path)
+    read_mcap(log)
+    data = log.read_bytes()
+    rng = random.Random(7)
+    flipped = tmp_path / "flip.mcap"
+    for _ in range(12):
+        d = bytearray(data)
+        pos = rng.randrange(len(d))
+        d[pos] ^= 1 << rng.randrange(8)
+        flipped.write_bytes(bytes(d))
+        with pytest.raises(UserError) as e:
+            read_mcap(flipped)
+        assert "\n" not in str(e.value), str(e.value)
+    p = _cli("inspect", str(flipped))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_a_multi_trial_run_replaces_an_earlier_set_and_prints_every_path(tmp_path):
+    for k in range(4):  # an earlier run of 4 trials, and a stale incomplete log
+        (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old")
+    (tmp_path / "run_trial1.incomplete.mcap").write_bytes(b"old")
+    p = _cli("run", str(PACIC), "--trials", "2", "--set", "scenario.duration_s=0.1",
+             "--mcap", "run.mcap", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["run_trial0.mcap", "run_trial1.mcap"]
+    assert "wrote run_trial0.mcap, run_trial1.mcap" in p.stdout
+
+
+def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path, monkeypatch):
+    from paci_mujoco import cli, sim
+    from paci_mujoco.record.mcap_log import read_mcap
+
+    for k in range(3):
+        (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old complete")
+    original = sim.Simulation._obstacle_program
+
+    def interrupt(self, compression_N, t):  # Ctrl-C in the middle of the second trial
+        if self.seed == 201 and t > 0.05:
+            raise KeyboardInterrupt
+        return original(self, compression_N, t)
+
+    monkeypatch.setattr(sim.Simulation, "_obstacle_program", interrupt)
+    monkeypatch.chdir(tmp_path)
+    rc = cli.main(["run", str(PACIC), "--trials", "3", "--set", "scenario.duration_s=0.1",
+                   "--set", "scenario.seed=200", "--mcap", "run.mcap"])
+    assert rc == 130
+    names = sorted(q.name for q in tmp_path.iterdir())
+    assert names == ["run_trial0.incomplete.mcap", "run_trial0.mcap", "run_trial1.incomplete.mcap",
+                     "run_trial1.mcap", "run_trial2.mcap"], names
+    assert all((tmp_path / f"run_trial{k}.mcap").read_bytes() == b"old complete"
+               for k in range(3))
+    assert read_mcap(tmp_path / "run_trial1.incomplete.mcap").meta["complete"] is False
