@@ -214,25 +214,30 @@ def cmd_reproduce(a) -> int:
 
     from paci_mujoco.experiments import paper_rows, run_rows, summarize, write_report
     from paci_mujoco.figures import TRACE_ROWS
+    from paci_mujoco.outputs import ReplacedFolder, check_output_dir
 
     if a.jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {a.jobs}")
-    out = Path(a.out)
+    out = check_output_dir(a.out, "--out")
     rows = paper_rows(include_extensions=not a.quick)
     trials = 1 if a.quick else 3
     t0 = time.perf_counter()
-    rec_dir = None
-    if not a.quick:
-        rec_dir = out / "recordings"
-        rec_dir.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(rows) * trials, desc="trials", disable=not sys.stderr.isatty()) as bar:
-        outcomes = run_rows(rows, trials=trials, jobs=a.jobs, keep_traces=set(TRACE_ROWS),
-                            mcap_dir=rec_dir, progress=bar.update)
-    wall = time.perf_counter() - t0
-    summary = summarize(rows, outcomes)
-    summary["wall_s"] = wall
-    summary["jobs"] = a.jobs
-    write_report(out, summary, outcomes, wall)
+    # Everything is written into a new folder beside `out`, which replaces `out` only once
+    # the report is whole: an interrupted or failed run leaves the previous report as it was.
+    with ReplacedFolder(out) as stage:
+        rec_dir = None
+        if not a.quick:
+            rec_dir = stage / "recordings"
+            rec_dir.mkdir()
+        with tqdm(total=len(rows) * trials, desc="trials",
+                  disable=not sys.stderr.isatty()) as bar:
+            outcomes = run_rows(rows, trials=trials, jobs=a.jobs, keep_traces=set(TRACE_ROWS),
+                                mcap_dir=rec_dir, progress=bar.update)
+        wall = time.perf_counter() - t0
+        summary = summarize(rows, outcomes)
+        summary["wall_s"] = wall
+        summary["jobs"] = a.jobs
+        write_report(stage, summary, outcomes, wall)
     print(f"wrote {out / 'report.md'}, {out / 'results.json'} ({wall:.1f} s, {a.jobs} jobs)")
     return 0
 

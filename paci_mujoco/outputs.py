@@ -173,3 +173,43 @@ class RunLogs:
                     tmp.unlink()
         _fsync_dir(self.target.parent)
         return written
+
+
+class ReplacedFolder:
+    """A folder replaced as one unit: write into the staging folder this yields (a new,
+    hidden folder beside `target`); on success the staging folder takes `target`'s name (the
+    old folder is moved aside first and removed after); on any failure or interruption the
+    staging folder is removed and `target` is as it was."""
+
+    def __init__(self, target: str | os.PathLike):
+        self.target = Path(target)
+        self.stage: Path | None = None
+
+    def __enter__(self) -> Path:
+        parent = self.target.parent
+        self.stage = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.new.", dir=parent))
+        os.chmod(self.stage, 0o777 & ~_UMASK)
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        import shutil
+
+        stage, target = self.stage, self.target
+        if exc_type is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+            return
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+            os.rmdir(old)
+            os.replace(target, old)
+        try:
+            os.replace(stage, target)
+        except BaseException:
+            if old is not None:
+                os.replace(old, target)
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        _fsync_dir(target.parent)

@@ -337,21 +337,26 @@ class ResultStore:
         self.rows: dict[str, dict[str, str]] = {}
         self.dropped = 0
         self._fh = None
+        self._torn = False
         self._load()
 
     def _load(self) -> None:
-        p = self.path
-        if p.is_dir():
-            raise UserError(f"{p}: is a folder; give a .csv file")
+        """Read an existing table; a file that is not this sweep's table is refused untouched
+        (its first line must be this table's header), before anything is written."""
+        from paci_mujoco.outputs import check_output_file
+
+        p = check_output_file(self.path, "--out")
         if not p.is_file() or p.stat().st_size == 0:
             return
         data = p.read_bytes()
-        if not data.endswith(b"\n"):  # a run killed mid-line: drop the fragment
-            data = data[:data.rfind(b"\n") + 1]
-            with open(p, "r+b") as f:
-                f.truncate(len(data))
-        if not data:
-            return
+        header_line = _csv_line(self.columns).encode("utf-8")
+        if not data.startswith(header_line):
+            first = data.split(b"\n", 1)[0][:80].decode("utf-8", errors="replace")
+            raise UserError(f"{p}: is not this sweep's results table (its first line is "
+                            f"{first!r}); it was left as it was; pass another --out")
+        if not data.endswith(b"\n"):  # a run killed mid-line: drop the fragment (rewritten
+            data = data[:data.rfind(b"\n") + 1]  # whole, atomically, below)
+            self._torn = True
         reader = csv.reader(io.StringIO(data.decode("utf-8", errors="replace")))
         header = next(reader, None)
         if header != self.columns:
@@ -365,7 +370,9 @@ class ResultStore:
             self.rows[row["key"]] = row
 
     def __enter__(self) -> ResultStore:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self._torn:  # the fragment of a killed run: the rows read, rewritten whole
+            self.rewrite(list(self.rows.values()))
+            self._torn = False
         fresh = not self.path.is_file() or self.path.stat().st_size == 0
         self._fh = open(self.path, "a", newline="", encoding="utf-8")
         if fresh:
@@ -387,14 +394,12 @@ class ResultStore:
 
     def rewrite(self, rows: list[dict[str, str]]) -> None:
         """Replace the file by exactly `rows`, atomically (a temporary file, then os.replace)."""
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
+        from paci_mujoco.outputs import atomic_write
+
+        with atomic_write(self.path, "w") as f:  # removed on any failure, Ctrl-C included
             f.write(_csv_line(self.columns))
             for row in rows:
                 f.write(_csv_line([row[c] for c in self.columns]))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
 
 
 def row_of(task: Task, metrics: dict[str, str], input_columns: list[str]) -> dict[str, str]:
@@ -817,8 +822,10 @@ def plot_sweep(spec: SweepSpec, tasks: list[Task], rows: list[dict[str, str]],
     if not ax.images:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=120)
+    from paci_mujoco.outputs import atomic_write
+
+    with atomic_write(png) as f:  # the old plot stays until the new one is whole
+        fig.savefig(f, dpi=120, format="png")
 
 
 def _key_of(v: Any) -> str:
@@ -847,6 +854,10 @@ def cmd_sweep(a) -> int:
     spec = load_sweep(a.sweep)
     out = Path(a.out) if a.out else Path("out") / f"{spec.name}.csv"
     png = Path(a.png) if a.png else out.with_suffix(".png")
+    if a.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {a.jobs}")
+    if png.resolve() == out.resolve():
+        raise UserError(f"--png {png}: is the results table's own path; give another")
     if a.dry_run:
         tasks = sweep_tasks(spec)
         print(f"sweep {spec.name}: {spec.n_points} points x {spec.trials} trial(s) = "
@@ -855,6 +866,12 @@ def cmd_sweep(a) -> int:
             print(f"  point {t.point} trial {t.trial} seed {t.seed}: "
                   + ", ".join(f"{k}={_label(v)}" for k, v in t.overrides.items()))
         return 0
+    from paci_mujoco.outputs import check_output_file
+
+    if not a.out:  # the default folder is ours to make
+        out.parent.mkdir(parents=True, exist_ok=True)
+    check_output_file(out, "--out")
+    check_output_file(png, "--png")
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     with _progress_bar(spec.n_points * spec.trials) as bar:
         res = run_sweep(spec, out, png=png, jobs=a.jobs, backend=a.backend, address=a.address,
