@@ -40,7 +40,7 @@ TRAJECTORIES = ("constant", "minimum_jerk")
 MAX_RUN_BYTES = 2 * 1024**3  # the run's buffers (10 kHz rows, signal chain, control rows)
 MAX_RUN_BYTES_ENV = "PACI_MUJOCO_MAX_RUN_BYTES"  # raises (or lowers) MAX_RUN_BYTES
 MAX_STEPS_PER_TICK = 1000  # physics steps in one control period (the filter lifts one block)
-MAX_RAYS = 20_000  # rays per LED (the gap table casts 3 LEDs x n_rays at ~2000 gaps)
+MAX_RAYS = 4_000  # rays per LED: the gap table casts 3 LEDs x n_rays at ~2000 gaps (~10 s at 4000)
 MAX_TRIALS = 10_000
 # The start must lie on the rail: within the slide joint's range, up to this much past its end
 # stop (MuJoCo's joint limit is a soft constraint; the paper's 100 mm start sits 0.4-1.4 mm past
@@ -439,11 +439,6 @@ def validate(sc: Scenario, where: str) -> None:
             room = orng[1] + tol - (plant_q - facts["gap_at_home_m"]) - o.start_jitter_m
             raise bad("obstacle.start_gap_m", f"small enough for the obstacle to start on its rail "
                       f"(at most {room:.4g} m with this plant start and jitter)", o.start_gap_m)
-    need, limit = run_bytes(sc, facts["nsensordata"]), max_run_bytes()
-    if need > limit:
-        raise bad("scenario.duration_s", f"short enough for the run's buffers: {need / 1e9:.3g} GB"
-                  f" needed, the limit is {limit / 1e9:.3g} GB ({MAX_RUN_BYTES_ENV} sets it)",
-                  sc.duration_s)
     _check_numbers(sc.controller, "controller", where)
     try:
         from paci_mujoco.sim import build_controller_from_spec, build_virtual_force_from_spec
@@ -452,6 +447,11 @@ def validate(sc: Scenario, where: str) -> None:
         build_virtual_force_from_spec(sc)
     except (ValueError, KeyError, TypeError) as e:
         raise UserError(f"{where}: [controller]: {e}") from None
+    need, limit = run_bytes(sc, facts["nsensordata"]), max_run_bytes()
+    if need > limit:
+        raise bad("scenario.duration_s", f"short enough for the run's buffers: {need / 1e9:.3g} GB"
+                  f" needed, the limit is {limit / 1e9:.3g} GB ({MAX_RUN_BYTES_ENV} sets it)",
+                  sc.duration_s)
 
 
 def _check_numbers(node: Any, key: str, where: str) -> None:

@@ -41,7 +41,7 @@ BAD = [
     ({"rig.timestep_s": 0}, "'rig.timestep_s' must be a number in (0, "),
     ({"scenario.control_rate_hz": 0.001}, "'scenario.control_rate_hz'"),
     ({"scenario.control_rate_hz": 3000.0}, "whole number of physics steps"),
-    ({"sensor.n_rays": 100000000}, "'sensor.n_rays' must be an integer in [1, 20000]"),
+    ({"sensor.n_rays": 100000000}, "'sensor.n_rays' must be an integer in [1, 4000]"),
     ({"scenario.duration_s": 1e6}, "'scenario.duration_s'"),
     ({"scenario.duration_s": 3000.0}, "buffers"),
     ({"scenario.trials": 1.5}, "'scenario.trials' must be an integer"),

@@ -1,0 +1,226 @@
+"""Property-based hunting for bad input (hypothesis): scenario files and `--set` values, valid and
+invalid, through the command line in this process.
+
+The property: every case ends with exit 0 and finite results (null where a trial had no
+contact), or exit 1 with one line (a diverged run), or exit 2 with one line (bad input); never a
+traceback, never a hang (an alarm bounds each case), never memory past the stated limits (the
+run-buffer limit is lowered for the hunt, so that whatever validation lets through is short).
+
+The in-suite run is small and fast: most cases only validate (a duration the memory limit
+refuses, or a bad key); a few simulate for at most 0.05-0.3 s. The large campaign is the same
+property with many more examples and a tally of the outcomes:
+
+    PACI_FUZZ_EXAMPLES=600 PACI_FUZZ_REPORT=fuzz.json \
+        python -m pytest -m fuzz tests/test_fuzz_inputs.py
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import math
+import os
+import signal
+import tomllib
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from paci_mujoco import cli
+from paci_mujoco.drivers import DriverGains
+from paci_mujoco.paths import SCENARIO_DIR
+from paci_mujoco.rig import RigParams
+from paci_mujoco.scenario import (
+    ControllerCommon,
+    ObstacleSpec,
+    PlantSpec,
+    ScenarioSection,
+    SensorSpec,
+)
+
+CAMPAIGN = int(os.environ.get("PACI_FUZZ_EXAMPLES", "0"))
+REPORT = os.environ.get("PACI_FUZZ_REPORT")
+BASES = ["table4_pacic.toml", "table3_position_mode.toml", "fig9_trajectory.toml",
+         "baseline_sato.toml", "situation_a.toml"]
+CASE_TIMEOUT_S = 60  # a hang: no case of a 0.3 s simulation or a validation takes this long
+SECTIONS = {"scenario": ScenarioSection, "obstacle": ObstacleSpec, "plant": PlantSpec,
+            "sensor": SensorSpec, "rig": RigParams, "driver": DriverGains,
+            "controller": ControllerCommon}
+KEYS = sorted(f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls))
+KEYS += ["controller.M_a", "controller.omega_a", "controller.zeta_a", "controller.m",
+         "controller.omega_i", "controller.zeta_i", "controller.form", "controller.type",
+         "controller.K_a", "obstacle.colour", "rig.nonsense", "scenario", "nosection.x",
+         "controller.parts"]
+# Keys that change the ray-cast gap table: simulated cases leave them alone (a new table per
+# case would make the hunt slow, not more thorough; validation cases still vary them).
+TABLE_KEYS = {"sensor.n_rays", "sensor.cone_half_angle_deg", "sensor.led_pattern_exponent",
+              "rig.sensor_standoff_m", "scenario.model"}
+TALLY: Counter = Counter()
+
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-1.0, 1.0),
+    st.integers(-(10**20), 10**20),
+    st.integers(-3, 3),
+    st.sampled_from([0, 1, -1, 0.0, 1e-9, 1e30, -1e30, 0.5, 1000, 1e8, 2**63, 0.001, 1e6]),
+)
+values = st.one_of(numbers, st.booleans(), st.text(max_size=6),
+                   st.sampled_from(["white", "gray3", "pink", "hold", "minimum_jerk", "c", "e",
+                                    "pacic", "chain", "1", "0.3", "", "mi_equals_m"]),
+                   st.lists(numbers, max_size=3),
+                   st.dictionaries(st.sampled_from(["name", "rgba", "x"]), numbers, max_size=2))
+
+
+def toml_literal(v) -> str:
+    """`v` as `--set` text (TOML where TOML has it)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) \
+            else repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {toml_literal(x)}" for k, x in v.items()) + "}"
+    return str(v)
+
+
+@st.composite
+def cases(draw):
+    base = draw(st.sampled_from(BASES))
+    overrides = draw(st.lists(st.tuples(st.sampled_from(KEYS), values), max_size=4))
+    raw_sets = draw(st.lists(st.text(max_size=12), max_size=1))  # text that may be no KEY=VALUE
+    simulate = draw(st.integers(0, 9)) == 0  # about one case in ten simulates
+    # A case that only validates asks for 100 s, which the lowered memory limit refuses last,
+    # after every other check had its say.
+    duration = draw(st.sampled_from([0.05, 0.1, 0.3])) if simulate else 100.0
+    flags = []
+    if draw(st.booleans()):
+        flags += ["--trials", str(draw(st.sampled_from([-1, 0, 1, 2, 10**12])))]
+    if draw(st.booleans()):
+        flags += ["--seed", str(draw(st.sampled_from([-1, 0, 7, 2**64])))]
+    in_file = draw(st.booleans())  # the overrides as file content, or as --set
+    return base, overrides, raw_sets, simulate, duration, flags, in_file
+
+
+def _run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+
+    def hang(signum, frame):
+        raise TimeoutError(f"case took more than {CASE_TIMEOUT_S} s: {argv}")
+
+    previous = signal.signal(signal.SIGALRM, hang)
+    signal.alarm(CASE_TIMEOUT_S)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            rc = cli.main(argv)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def _finite_json(text: str) -> dict:
+    def bad(c):
+        raise AssertionError(f"JSON holds {c}")
+
+    return json.loads(text, parse_constant=bad)
+
+
+def check_case(case, tmp: Path) -> str:
+    base, overrides, raw_sets, simulate, duration, flags, in_file = case
+    if simulate:
+        overrides = [(k, v) for k, v in overrides if k not in TABLE_KEYS
+                     and k != "scenario.duration_s"]
+        flags = list(flags)
+        if "--trials" in flags:
+            i = flags.index("--trials")
+            flags[i + 1] = "1" if flags[i + 1] not in ("-1", "0") else flags[i + 1]
+        else:
+            flags += ["--trials", "1"]
+    sets = [f"scenario.duration_s={duration}"]
+    scenario = SCENARIO_DIR / base
+    if in_file:
+        raw = tomllib.loads(scenario.read_text())
+        # Each override goes into its section (a key given twice is a TOML error: also a case).
+        doc = scenario.read_text()
+        for k, v in overrides:
+            sec, _, name = k.partition(".")
+            if name and sec in raw:
+                doc = doc.replace(f"[{sec}]\n", f"[{sec}]\n{name} = {toml_literal(v)}\n", 1)
+            elif name:
+                doc += f"\n[{sec}]\n{name} = {toml_literal(v)}\n"
+            else:
+                doc = f"{sec} = {toml_literal(v)}\n" + doc
+        path = tmp / "case.toml"
+        path.write_text(doc)
+    else:
+        path = scenario
+        sets += [f"{k}={toml_literal(v)}" for k, v in overrides]
+    sets += raw_sets
+    argv = ["run", str(path), "--json", *flags]
+    for s in sets:
+        argv += ["--set", s]
+    rc, out, err = _run(argv)
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err, err
+    if rc == 0:
+        doc = _finite_json(out)
+        for t in doc["trials"]:
+            peak = t["peak_force_N"]
+            assert peak is None or 0.0 < peak < 1e4, t
+            assert (peak is None) == (t["contact_time_s"] is None), t
+        TALLY["exit 0, finite results"] += 1
+        return "ok"
+    assert rc in (1, 2), (rc, err)
+    assert len(lines) == 1 and lines[0].startswith("paci-mujoco: "), err
+    assert "paci-mujoco: paci-mujoco" not in lines[0]
+    if rc == 1:
+        assert "diverged" in lines[0] or "raised" in lines[0], lines[0]
+        TALLY["exit 1, one line (diverged)"] += 1
+    else:
+        TALLY["exit 2, one line"] += 1
+    return "refused"
+
+
+@pytest.fixture(autouse=True)
+def _limits(monkeypatch):
+    # Whatever validation lets through must be short here: 0.3 s of 10 kHz rows and more is
+    # refused as too large (the limit is the one `validate` states, lowered).
+    monkeypatch.setenv("PACI_MUJOCO_MAX_RUN_BYTES", str(2_000_000))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=cases())
+def test_any_input_is_a_finite_result_or_one_line(case, tmp_path_factory):
+    check_case(case, tmp_path_factory.mktemp("case"))
+
+
+@pytest.mark.fuzz
+@pytest.mark.skipif(CAMPAIGN <= 0, reason="the large campaign: set PACI_FUZZ_EXAMPLES=600")
+@settings(max_examples=max(CAMPAIGN, 1), deadline=None,
+          suppress_health_check=list(HealthCheck))
+@given(case=cases())
+def test_campaign(case, tmp_path_factory):
+    TALLY["cases"] += 1
+    try:
+        check_case(case, tmp_path_factory.mktemp("case"))
+    except TimeoutError:
+        TALLY["hangs"] += 1
+        raise
+    except AssertionError:
+        TALLY["tracebacks or nonsense"] += 1
+        raise
+    finally:
+        if REPORT:
+            Path(REPORT).write_text(json.dumps(dict(TALLY), indent=2))
