@@ -14,7 +14,7 @@ def trial_metrics(result: SimResult) -> TrialMetrics:
     """The paper's metrics of one trial (peak impact force, contact time, pre-contact
     displacement, second peak), from its 10 kHz measurement."""
     m = result.meas
-    return _trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"])
+    return _trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"], gap_m=m.get("gap_m"))
 
 
 def save_rerun(path: str | os.PathLike, result: SimResult, *, blueprint: bool = True) -> Path:
