@@ -22,6 +22,7 @@ import io
 import json
 import math
 import os
+import re
 import signal
 import tomllib
 from collections import Counter
@@ -61,6 +62,7 @@ KEYS += ["controller.M_a", "controller.omega_a", "controller.zeta_a", "controlle
 TABLE_KEYS = {"sensor.n_rays", "sensor.cone_half_angle_deg", "sensor.led_pattern_exponent",
               "rig.sensor_standoff_m", "scenario.model"}
 TALLY: Counter = Counter()
+REASONS: Counter = Counter()  # what the refusals named (the campaign's report)
 
 numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -98,15 +100,16 @@ def toml_literal(v) -> str:
 def cases(draw):
     base = draw(st.sampled_from(BASES))
     overrides = draw(st.lists(st.tuples(st.sampled_from(KEYS), values), max_size=4))
-    raw_sets = draw(st.lists(st.text(max_size=12), max_size=1))  # text that may be no KEY=VALUE
+    raw_sets = (draw(st.lists(st.text(max_size=12), max_size=1))  # text, maybe no KEY=VALUE
+                if draw(st.integers(0, 4)) == 0 else [])
     simulate = draw(st.integers(0, 9)) == 0  # about one case in ten simulates
     # A case that only validates asks for 100 s, which the lowered memory limit refuses last,
     # after every other check had its say.
     duration = draw(st.sampled_from([0.05, 0.1, 0.3])) if simulate else 100.0
     flags = []
-    if draw(st.booleans()):
+    if draw(st.integers(0, 3)) == 0:
         flags += ["--trials", str(draw(st.sampled_from([-1, 0, 1, 2, 10**12])))]
-    if draw(st.booleans()):
+    if draw(st.integers(0, 3)) == 0:
         flags += ["--seed", str(draw(st.sampled_from([-1, 0, 7, 2**64])))]
     in_file = draw(st.booleans())  # the overrides as file content, or as --set
     return base, overrides, raw_sets, simulate, duration, flags, in_file
@@ -189,6 +192,9 @@ def check_case(case, tmp: Path) -> str:
         TALLY["exit 1, one line (diverged)"] += 1
     else:
         TALLY["exit 2, one line"] += 1
+        key = re.search(r"'([A-Za-z_]+(\.[A-Za-z_0-9]+)+)'|(--[a-z]+)|(\[[a-z]+\])|(not valid TOML)"
+                        r"|(unknown key)|(unrecognized)|(--set)", lines[0])
+        REASONS[(key.group(0) if key else lines[0][:60]).strip("'")] += 1
     return "refused"
 
 
@@ -223,4 +229,42 @@ def test_campaign(case, tmp_path_factory):
         raise
     finally:
         if REPORT:
-            Path(REPORT).write_text(json.dumps(dict(TALLY), indent=2))
+            Path(REPORT).write_text(json.dumps({**TALLY, "refusals by key": dict(
+                REASONS.most_common())}, indent=2))
+
+
+@pytest.mark.fuzz
+@pytest.mark.skipif(CAMPAIGN <= 0, reason="the large campaign: set PACI_FUZZ_EXAMPLES=600")
+def test_campaign_bit_flips(tmp_path):
+    """Damaged logs: single bit flips at random places of a good log, each read by `inspect`."""
+    import random
+
+    from paci_mujoco.record.mcap_log import read_mcap
+
+    log = tmp_path / "good.mcap"
+    rc, _, err = _run(["run", str(SCENARIO_DIR / BASES[0]), "--trials", "1", "--set",
+                       "scenario.duration_s=0.3", "--mcap", str(log)])
+    assert rc == 0, err
+    good = read_mcap(log)
+    data = log.read_bytes()
+    rng = random.Random(11)
+    flips = Counter()
+    for _ in range(max(CAMPAIGN // 3, 1)):
+        d = bytearray(data)
+        d[rng.randrange(len(d))] ^= 1 << rng.randrange(8)
+        bad = tmp_path / "flip.mcap"
+        bad.write_bytes(bytes(d))
+        rc, out, err = _run(["inspect", str(bad), "--json"])
+        assert "Traceback" not in err
+        if rc == 0:  # read as good: only if the data decoded are exactly the recorded ones
+            r = read_mcap(bad)
+            same = all((r.meas[k] == good.meas[k]).all() for k in good.meas)
+            flips["exit 0, data identical" if same else "exit 0, data CHANGED"] += 1
+            assert same
+        else:
+            assert rc == 2 and len(err.strip().splitlines()) == 1, err
+            flips["exit 2, one line"] += 1
+    TALLY["bit flips"] = dict(flips)
+    if REPORT:
+        Path(REPORT).write_text(json.dumps({**TALLY, "refusals by key": dict(
+            REASONS.most_common())}, indent=2))
