@@ -106,7 +106,8 @@ def test_signals_at_random_moments_never_mix_or_lose_logs(tmp_path):
         time.sleep(rng.uniform(0.5, 6.0))
         p.send_signal(signal.SIGTERM)
         p.communicate(timeout=120)
-        assert p.returncode in (0, 143)
+        # -15: the signal came during Python's start-up, before the handlers (nothing written)
+        assert p.returncode in (0, 143, -signal.SIGTERM), p.returncode
         names = sorted(q.name for q in tmp_path.iterdir())
         complete = [n for n in names if n.endswith(".mcap") and "incomplete" not in n]
         assert complete == [f"run_trial{k}.mcap" for k in range(3)], names
