@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import mujoco
@@ -59,14 +60,7 @@ class Rig:
             raise UserError(f"model file {xml} does not exist")
         self.params = params
         self.xml_path = Path(xml)
-        if sensor_history > 0:
-            spec = mujoco.MjSpec.from_file(str(xml))
-            n = max([int(sensor_history)] + [int(s.nsample) for s in spec.sensors])
-            for sensor in spec.sensors:  # one length for all: their ring cursors move together
-                sensor.nsample = n
-            self.model = spec.compile()
-        else:
-            self.model = mujoco.MjModel.from_xml_path(str(xml))
+        self.model = _compiled(Path(xml), int(sensor_history))
         self.data = mujoco.MjData(self.model)
         self.paint = COLORS[paint] if isinstance(paint, str) else paint
         self._apply(params)
@@ -168,6 +162,33 @@ class Rig:
         if body == "attachment":
             return float(q[self.obstacle_qadr] + q[self.compliance_qadr])
         return 0.0
+
+
+# Compiled models by file and history length: compiled once per process, copied for each rig
+# (compiling the MJCF is most of a rig's construction). The key holds the size and mtime of
+# every file in the model's folder, so an edited file (or an included one) compiles again.
+_MODELS: dict[tuple, mujoco.MjModel] = {}
+
+
+def _compiled(xml: Path, sensor_history: int) -> mujoco.MjModel:
+    folder = xml.resolve().parent
+    stamp = tuple(sorted((f.name, f.stat().st_mtime_ns, f.stat().st_size)
+                         for f in folder.iterdir() if f.is_file()))
+    key = (str(xml.resolve()), sensor_history, stamp)
+    model = _MODELS.get(key)
+    if model is None:
+        if sensor_history > 0:
+            spec = mujoco.MjSpec.from_file(str(xml))
+            n = max([sensor_history] + [int(s.nsample) for s in spec.sensors])
+            for sensor in spec.sensors:  # one length for all: their ring cursors move together
+                sensor.nsample = n
+            model = spec.compile()
+        else:
+            model = mujoco.MjModel.from_xml_path(str(xml))
+        if len(_MODELS) > 16:
+            _MODELS.clear()
+        _MODELS[key] = model
+    return copy.copy(model)  # a deep copy (mj_copyModel): each rig changes its own
 
 
 def _set_subtree_mass(m: mujoco.MjModel, body: str, carriage_geom: str, total_kg: float) -> None:

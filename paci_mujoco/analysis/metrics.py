@@ -50,11 +50,10 @@ def contact_index(force_N: np.ndarray, threshold_N: float = _CONTACT_THRESHOLD_N
 
 
 def _peaks(force_N: np.ndarray, scale_N: float) -> np.ndarray:
-    from scipy.signal import find_peaks  # most of a second to import: only where it is used
+    from paci_mujoco.analysis.peaks import find_peaks  # scipy's, without its import cost
 
     prominence = max(_MIN_PROMINENCE_N, _RELATIVE_PROMINENCE * scale_N)
-    peaks, _ = find_peaks(force_N, prominence=prominence)
-    return peaks
+    return find_peaks(force_N, prominence)
 
 
 def impact_force(force_N: np.ndarray, start: int, window: int | None = None
