@@ -226,7 +226,7 @@ def test_plugin_runs_in_sweep_worker_processes(tmp_path):
     assert r.returncode == 0, r.stderr
     import csv
 
-    rows = list(csv.DictReader(open(tmp_path / "t.csv")))
+    rows = list(csv.DictReader((tmp_path / "t.csv").read_text().splitlines()))
     assert [row["error"] for row in rows] == ["", ""]
     soft, stiff = (float(row["peak_force_N"]) for row in rows)
     assert stiff > soft  # the stiffer hold takes the harder impact
@@ -252,7 +252,7 @@ def test_tune_tunes_the_gain_of_a_plugin_law(tmp_path):
     assert r.returncode == 0, r.stderr
     import csv
 
-    rows = list(csv.DictReader(open(tmp_path / "out" / "evaluations.csv")))
+    rows = list(csv.DictReader((tmp_path / "out" / "evaluations.csv").read_text().splitlines()))
     by_gp = {}
     for row in rows:
         by_gp.setdefault(round(float(row["controller.gp"]), 3), []).append(
