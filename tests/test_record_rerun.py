@@ -426,3 +426,30 @@ def test_view_save_writes_a_recording_without_a_viewer(result, tmp_path):
                        timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "does not exist" in p.stderr
+
+
+def test_saved_trials_are_one_unit_with_the_mcap_logs_rules(result, tmp_path):
+    """Three trials, then two into the same target: the stale trial 2 goes; an interrupted run
+    leaves *.incomplete.rrd and does not touch the complete files."""
+    target = tmp_path / "x.rrd"
+
+    def run(n, interrupt_at=None):
+        recordings = TrialRecordings("save", target, trials=n, name="synthetic")
+        for k in range(n):
+            if k == interrupt_at:
+                recordings.trial(k, k).close(result.truncated(100, 10))
+                return recordings.abort()
+            recordings.trial(k, k).close(result)
+        return recordings.finish()
+
+    assert run(3) == [tmp_path / f"x_trial{k}.rrd" for k in range(3)]
+    assert run(2) == [tmp_path / "x_trial0.rrd", tmp_path / "x_trial1.rrd"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x_trial0.rrd", "x_trial1.rrd"]
+    before = (tmp_path / "x_trial0.rrd").read_bytes()
+    kept = run(2, interrupt_at=1)
+    assert kept == [tmp_path / "x_trial0.incomplete.rrd", tmp_path / "x_trial1.incomplete.rrd"]
+    assert (tmp_path / "x_trial0.rrd").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "x_trial0.incomplete.rrd", "x_trial0.rrd", "x_trial1.incomplete.rrd", "x_trial1.rrd"]
+    partial = _load(tmp_path / "x_trial1.incomplete.rrd")["/plots/force/contact"]
+    assert len(partial["sim_time"]) == 100

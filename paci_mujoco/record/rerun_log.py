@@ -581,18 +581,15 @@ def log_to_rerun(result: SimResult, rec: Any, *, blueprint: bool = True) -> None
 # ------------------------------------------------------------------------- several trials
 
 
-def incomplete_path(path: Path) -> Path:
-    """Where an interrupted run leaves a recording: beside `path`, named so."""
-    return path.with_name(f"{path.stem}.incomplete{path.suffix}")
-
-
 def save_rrd(path: str | os.PathLike, result: SimResult, *, recording_id: str | None = None,
              name: str | None = None) -> Path:
     """Write one trial as one recording to the .rrd file `path` (one chunk per entity, the
     project's blueprint, plot ranges from the data). Written under a temporary name beside
     `path`, then renamed, so `path` is only ever replaced by a complete file."""
+    from paci_mujoco.outputs import temp_beside
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = temp_beside(path)
     try:
         rec = open_stream("save", tmp, recording_id=recording_id)
         if name is not None and hasattr(rec, "send_recording_name"):
@@ -630,12 +627,14 @@ class TrialRecordings:
     Recording ids read ``trial<k>-seed<s>-<name>-<run id>`` so that the viewer's list of
     recordings says which is which, and two runs never share an id.
 
-    "save" writes one .rrd file per trial, named as the MCAP logs are: `target` itself for one
-    trial, ``<stem>_trial<k>.rrd`` for several (one recording per file: Rerun 0.46's viewer opens
-    only the first recording of a file when it loads files through its catalog, its default).
-    Each file is written whole when its trial ends, under a temporary name; `finish` renames
-    them all at once and returns their paths. An interrupted run (`abort`) leaves the trials it
-    recorded as ``<name>.incomplete.rrd`` and never replaces a complete file.
+    "save" writes one .rrd file per trial, named and handled as the MCAP logs are (one
+    `paci_mujoco.outputs.RunLogs` unit): `target` itself for one trial, ``<stem>_trial<k>.rrd``
+    for several (one recording per file: Rerun 0.46's viewer opens only the first recording of
+    a file when it loads files through its catalog, its default). Each file is written whole
+    when its trial ends, under a temporary name; `finish` renames them all at once, removes
+    stale trial files of an earlier run of the same target, and returns the paths. An
+    interrupted run (`abort`) leaves the trials it recorded as ``*.incomplete.rrd`` and never
+    replaces a complete file.
 
     Raises `RerunUnavailable` up front (as `open_stream`) when the target cannot be used.
     """
@@ -649,7 +648,7 @@ class TrialRecordings:
 
         self.mode, self.name, self.trials = mode, name, int(trials)
         self.run_id = uuid.uuid4().hex[:12]
-        self._tmp: dict[int, Path] = {}
+        self._logs = None
         self._url: str | None = None
         if mode == "save":
             if target is None:
@@ -660,6 +659,9 @@ class TrialRecordings:
             if not self.path.parent.is_dir():
                 raise RerunUnavailable(
                     f"cannot save {self.path}: folder {self.path.parent} does not exist")
+            from paci_mujoco.outputs import RunLogs
+
+            self._logs = RunLogs(self.path, self.trials)
         else:
             # Start the viewer (or check the URL) now, before any simulation.
             self._first = open_stream(mode, target, recording_id=self._recording_id(0, seed0))
@@ -675,8 +677,7 @@ class TrialRecordings:
 
     def final_path(self, k: int) -> Path:
         """Where trial `k` is saved."""
-        p = self.path
-        return p if self.trials == 1 else p.with_name(f"{p.stem}_trial{k}{p.suffix}")
+        return self._logs.final_path(k)
 
     def trial(self, k: int, seed: int | None = None) -> Any:
         """The streamer of trial `k` (its own recording): pass its `on_chunk` to the simulation
@@ -694,30 +695,17 @@ class TrialRecordings:
         return RerunStreamer(rec)
 
     def _write(self, k: int, seed: int | None, result: SimResult, label: str) -> None:
-        final = self.final_path(k)
-        tmp = self._tmp.setdefault(k, final.with_name(f".{final.name}.{self.run_id}.tmp"))
-        save_rrd(tmp, result, recording_id=self._recording_id(k, seed), name=label)
+        self._logs.write(k, lambda tmp: save_rrd(tmp, result, name=label,
+                                                  recording_id=self._recording_id(k, seed)))
 
     def finish(self) -> list[Path]:
         """Every trial done: the saved files (renamed onto their names), none when streaming."""
-        written = []
-        for k in sorted(self._tmp):
-            dest = self.final_path(k)
-            os.replace(self._tmp.pop(k), dest)
-            written.append(dest)
-        return written
+        return self._logs.commit() if self._logs is not None else []
 
     def abort(self) -> list[Path]:
         """The run was interrupted: what was recorded goes to ``*.incomplete.rrd``; returns
         those paths."""
-        written = []
-        for k in sorted(self._tmp):
-            tmp = self._tmp.pop(k)
-            if tmp.exists():
-                dest = incomplete_path(self.final_path(k))
-                os.replace(tmp, dest)
-                written.append(dest)
-        return written
+        return self._logs.abandon() if self._logs is not None else []
 
 
 def view_mcap(
@@ -733,8 +721,8 @@ def view_mcap(
 
     result = read_mcap(path)  # a bad file fails before any viewer starts
     if mode == "save":
-        recordings = TrialRecordings("save", target)  # checks the target
-        return save_rrd(recordings.final_path(0), result, name=Path(path).stem)
+        TrialRecordings("save", target)  # checks the target
+        return save_rrd(target, result, name=Path(path).stem)
     rec = open_stream(mode, target)
     log_to_rerun(result, rec)
     return rec
