@@ -64,85 +64,115 @@ def clear_cache() -> None:
 
 
 # -- fitting ------------------------------------------------------------------------------------
-# The calibration set (DESIGN.md Sec. 2): the four runs without preemptive reduction (G_p = 0).
+# The calibration set (the README, Results): the four runs without preemptive reduction (G_p = 0).
 CALIBRATION_TARGETS_N = {
     "table3/none": ("table3_position_mode.toml", {"obstacle.speed_m_s": -0.3}, 15.3),
     "table4/contact/-0.3": ("table4_pacic.toml", {"obstacle.speed_m_s": -0.3}, 12.6),
     "table4/contact/-0.4": ("table4_pacic.toml", {"obstacle.speed_m_s": -0.4}, 17.5),
     "fig9/contact": ("fig9_trajectory.toml", {}, 13.6),
 }
-# Free mechanical parameters and their plausible bounds (README derivation steps [6], [8]).
+# Free mechanical parameters the G_p = 0 peaks identify, and their plausible bounds (README
+# derivation steps [6], [8]). The contact damping is not among them: the four peaks barely
+# constrain it (damping ratios from 0.005 to 0.3 fit them within 4.4 %), so it comes from a
+# physical source (CONTACT_DAMPING_RATIO) and the uncertainty ensemble samples its range.
 FIT_BOUNDS = {
     "obstacle_mass_kg": (0.15, 1.0),
     "contact_stiffness_N_m": (2.0e3, 1.0e5),
-    "contact_damping_N_s_m": (0.5, 40.0),
 }
+# Damping ratio of the contact path (painted SLA-resin hemisphere, acrylic plate, strain-gauge
+# force sensor, resin fixtures), models/dual_linear_stage/README.md step [8]: nominal value and
+# the prior range the ensemble samples (log-uniform).
+CONTACT_DAMPING_RATIO = 0.04
+CONTACT_DAMPING_RATIO_RANGE = (0.015, 0.10)
+
+
+def contact_damping_N_s_m(ratio: float, stiffness_N_m: float, obstacle_mass_kg: float,
+                          plant_mass_kg: float = 0.5) -> float:
+    """The contact path's damping for a damping ratio of the impact mode: c = 2 zeta sqrt(k mu),
+    mu the reduced mass of the two tables (the impact is their relative motion on the spring)."""
+    mu = obstacle_mass_kg * plant_mass_kg / (obstacle_mass_kg + plant_mass_kg)
+    return 2.0 * ratio * math.sqrt(stiffness_N_m * mu)
 
 
 def _peak_for(scenario_dir: Path, file: str, overrides: dict, rig: dict) -> float:
-    from paci_mujoco.analysis.metrics import trial_metrics
+    from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.scenario import load_scenario
     from paci_mujoco.sim import Simulation
 
     sets = {"controller.gp": 0.0, "obstacle.start_jitter_m": 0.0, **overrides}
     sets.update({f"rig.{k}": float(v) for k, v in rig.items()})
     sc = load_scenario(scenario_dir / file, sets)
-    r = Simulation(sc).run()
-    return trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"]).peak_force_N
+    sim = Simulation(sc)
+    return simulation_metrics(sim, sim.run()).peak_force_N
 
 
-def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print) -> dict:
+def mechanics_with_damping(params: dict, ratio: float, plant_mass_kg: float = 0.5) -> dict:
+    """`params` (obstacle mass, stiffness) plus the damping that gives damping ratio `ratio`."""
+    return {**params, "contact_damping_N_s_m": contact_damping_N_s_m(
+        ratio, params["contact_stiffness_N_m"], params["obstacle_mass_kg"], plant_mass_kg)}
+
+
+def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print,
+                  damping_ratio: float = CONTACT_DAMPING_RATIO, overrides: dict | None = None,
+                  start: dict | None = None, diff_step: float = 0.02) -> dict:
     """Least-squares fit of the free mechanical parameters to the G_p = 0 calibration peaks.
 
-    Relative residuals (sim / paper - 1), parameters searched in log space within FIT_BOUNDS.
+    Relative residuals (sim / paper - 1), parameters searched in log space within FIT_BOUNDS;
+    the contact damping follows the fitted stiffness and mass at the fixed `damping_ratio`.
+    `overrides` are further scenario keys held fixed (an ensemble member's priors); `start` a
+    start point (default: the packaged calibration).
     """
     import numpy as np
     from scipy.optimize import least_squares
 
     names = list(FIT_BOUNDS)
-    start = load_calibration().rig
+    start = start if start is not None else load_calibration().rig
     x0 = np.log([float(np.clip(start.get(n, np.sqrt(lo * hi)), lo, hi))
                  for n, (lo, hi) in FIT_BOUNDS.items()])
     lo = np.log([b[0] for b in FIT_BOUNDS.values()])
     hi = np.log([b[1] for b in FIT_BOUNDS.values()])
+    extra = dict(overrides or {})
+    plant_kg = float(extra.get("rig.plant_mass_kg", 0.5))
+
+    def rig_of(x) -> dict:
+        return mechanics_with_damping(dict(zip(names, np.exp(x), strict=True)), damping_ratio,
+                                      plant_kg)
 
     def residuals(x):
-        rig = dict(zip(names, np.exp(x), strict=True))
+        rig = rig_of(x)
         res = []
         for _, (file, ov, paper) in CALIBRATION_TARGETS_N.items():
-            res.append(_peak_for(scenario_dir, file, ov, rig) / paper - 1.0)
+            res.append(_peak_for(scenario_dir, file, {**extra, **ov}, rig) / paper - 1.0)
         log("  " + ", ".join(f"{n}={v:.4g}" for n, v in rig.items())
             + "  residuals % " + " ".join(f"{100 * r:+.2f}" for r in res))
         return np.array(res)
 
-    sol = least_squares(residuals, x0, bounds=(lo, hi), diff_step=0.02, max_nfev=max_nfev,
+    sol = least_squares(residuals, x0, bounds=(lo, hi), diff_step=diff_step, max_nfev=max_nfev,
                         x_scale=1.0)
-    fitted = dict(zip(names, (float(v) for v in np.exp(sol.x)), strict=True))
-    final = residuals(sol.x)
+    fitted = {k: float(v) for k, v in rig_of(sol.x).items()}
     return {"rig": fitted,
             "residuals_pct": {k: float(100 * r) for k, r in
-                              zip(CALIBRATION_TARGETS_N, final, strict=True)},
-            "nfev": int(sol.nfev)}
+                              zip(CALIBRATION_TARGETS_N, sol.fun, strict=True)},
+            "nfev": int(sol.nfev), "damping_ratio": float(damping_ratio)}
 
 
-# The sensor's one calibration point (DESIGN.md Sec. 2): White at G_p = 0.8 in Table III.
+# The sensor's one calibration point (the README, Results): White at G_p = 0.8 in Table III.
 SENSOR_TARGET = ("table3/white", "table3_position_mode.toml", {"controller.gp": 0.8}, 3.81)
-STANDOFF_BOUNDS_M = (0.007, 0.012)
+STANDOFF_BOUNDS_M = (0.007, 0.014)
 
 
 def mean_peak_N(scenario_dir: Path, file: str, overrides: dict, trials: int) -> float:
     import statistics
 
-    from paci_mujoco.analysis.metrics import trial_metrics
+    from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.scenario import load_scenario
     from paci_mujoco.sim import Simulation
 
     sc = load_scenario(scenario_dir / file, overrides)
     peaks = []
     for k in range(trials):
-        r = Simulation(sc, trial=k).run()
-        peaks.append(trial_metrics(r.meas["t_s"], r.meas["contact_force_N"],
-                                   r.meas["plant_x_m"]).peak_force_N)
+        sim = Simulation(sc, trial=k)
+        peaks.append(simulation_metrics(sim, sim.run()).peak_force_N)
     return statistics.fmean(peaks)
 
 
@@ -204,14 +234,17 @@ def write_calibration(path: Path, fitted: dict, nir: dict, sensor: dict) -> None
     from paci_mujoco import __version__
 
     lines = ["# Calibrated physical parameters of the rig. Written by `paci-mujoco calibrate`;",
-             "# do not edit by hand. Only the calibration set of DESIGN.md Sec. 2 was used.", "",
+             "# do not edit by hand. Only the calibration set of the README, Results was used.", "",
              "[provenance]",
              f'written_at = "{datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}"',
              f'package_version = "{__version__}"',
              'method = "scipy.optimize.least_squares on relative peak-force residuals"',
              'fitted_to = "' + ", ".join(f"{k} ({v[2]} N)" for k, v in
                                        CALIBRATION_TARGETS_N.items()) + '"',
-             f"function_evaluations = {fitted['nfev']}", "",
+             f"function_evaluations = {fitted['nfev']}",
+             f"contact_damping_ratio = {fitted.get('damping_ratio', CONTACT_DAMPING_RATIO)!r}",
+             '# contact_damping_N_s_m is not fitted: 2 zeta sqrt(k mu) at that damping ratio '
+             '(models/dual_linear_stage/README.md [8])', "",
              "[provenance.residuals_pct]"]
     lines += [f'"{k}" = {v:.3f}' for k, v in fitted["residuals_pct"].items()]
     lines += ["", "[provenance.sensor]",

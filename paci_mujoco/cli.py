@@ -57,7 +57,7 @@ def _summary(peaks: list) -> tuple:
 
 
 def cmd_run(a) -> int:
-    from paci_mujoco.analysis.metrics import trial_metrics
+    from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.outputs import RunLogs, check_output_file
     from paci_mujoco.scenario import check_run, load_scenario
     from paci_mujoco.sim import Simulation
@@ -121,13 +121,13 @@ def cmd_run(a) -> int:
                     with contextlib.suppress(BaseException):
                         _write_log(logs, k, r, sc)
                     raise
-            met = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"],
-                                gap_m=r.meas.get("gap_m"))
+            met = simulation_metrics(sim, r)
             out.append({"seed": seed + k, "peak_force_N": _finite_or_none(met.peak_force_N),
                         "precontact_displacement_m":
                             _finite_or_none(met.precontact_displacement_m),
                         "second_peak": met.second_peak,
-                        "contact_time_s": _finite_or_none(met.contact_time_s)})
+                        "contact_time_s": _finite_or_none(met.contact_time_s),
+                        "rail_stop": bool(met.rail_stop)})
     except BaseException as e:
         if recordings is not None:
             with contextlib.suppress(Exception):
@@ -155,7 +155,8 @@ def cmd_run(a) -> int:
                 continue
             print(f"seed {t['seed']}: peak contact force {t['peak_force_N']:.3f} N, "
                   f"pre-contact displacement {1e3 * t['precontact_displacement_m']:.1f} mm, "
-                  f"second peak {'yes' if t['second_peak'] else 'no'}")
+                  f"second peak {'yes' if t['second_peak'] else 'no'}"
+                  + (", STRUCK A RAIL END STOP" if t["rail_stop"] else ""))
         if mean is None:
             print(f"no contact in any of the {len(out)} trials")
         else:

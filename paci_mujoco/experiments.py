@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from paci_mujoco import __version__
-from paci_mujoco.analysis.metrics import reduction_effect_pct, trial_metrics
+from paci_mujoco.analysis.metrics import reduction_effect_pct, simulation_metrics
 from paci_mujoco.materials import COLOR_NAMES, PAPER_REFLECTANCE_RATIO
 from paci_mujoco.paths import SCENARIO_DIR
 
@@ -88,17 +88,19 @@ class TrialOutcome:
     contact: bool
     traces: dict | None = None
     simulated_s: float = 0.0  # rig time of the trial
+    rail_stop: bool = False
 
 
 def _run_one(args) -> TrialOutcome:
-    row, trial, keep_traces, mcap_dir = args
+    row, trial, keep_traces, mcap_dir = args[:4]
+    extra = args[4] if len(args) > 4 else {}
     from paci_mujoco.scenario import load_scenario
     from paci_mujoco.sim import Simulation
 
-    sc = load_scenario(SCENARIO_DIR / row.scenario, row.overrides)
+    sc = load_scenario(SCENARIO_DIR / row.scenario, {**row.overrides, **extra})
     sim = Simulation(sc, trial=trial)
     r = sim.run()
-    met = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"])
+    met = simulation_metrics(sim, r)
     traces = None
     if keep_traces:
         step = 10  # 1 kHz copies of the 10 kHz channels for the figures
@@ -115,14 +117,16 @@ def _run_one(args) -> TrialOutcome:
         write_mcap(Path(mcap_dir) / name, r)
     return TrialOutcome(row.id, trial, sim.seed, met.peak_force_N, met.precontact_displacement_m,
                         met.second_peak, met.contact_time_s is not None, traces,
-                        simulated_s=sim.n_steps * sim.dt)
+                        simulated_s=sim.n_steps * sim.dt, rail_stop=bool(met.rail_stop))
 
 
 def run_rows(rows: list[Row], *, trials: int, jobs: int = 1, keep_traces: set[str] = frozenset(),
-             mcap_dir: Path | None = None, progress: Callable | None = None) -> dict:
-    """Run every row's trials (in `jobs` processes) and collect the outcomes by row id."""
-    tasks = [(r, k, (r.id in keep_traces) and k == 0, mcap_dir) for r in rows
-             for k in range(trials)]
+             mcap_dir: Path | None = None, progress: Callable | None = None,
+             overrides: dict | None = None) -> dict:
+    """Run every row's trials (in `jobs` processes) and collect the outcomes by row id.
+    `overrides` are scenario keys applied to every row (after the row's own)."""
+    tasks = [(r, k, (r.id in keep_traces) and k == 0, mcap_dir, dict(overrides or {}))
+             for r in rows for k in range(trials)]
     out: dict[str, list[TrialOutcome]] = {r.id: [] for r in rows}
     if jobs <= 1:
         results = map(_run_one, tasks)
@@ -152,6 +156,8 @@ def summarize(rows: list[Row], outcomes: dict) -> dict:
                  "deviation_pct": None if r.paper_N is None else 100 * (mean / r.paper_N - 1),
                  "second_peak": [o.second_peak for o in outcomes[r.id]],
                  "contact": [o.contact for o in outcomes[r.id]],
+                 "rail_stop": [o.rail_stop for o in sorted(outcomes[r.id],
+                                                           key=lambda o: o.trial)],
                  "precontact_displacement_m": [o.precontact_displacement_m
                                                for o in outcomes[r.id]]}
         table.append(entry)
@@ -216,7 +222,11 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
              f"trials, in {wall_s:.1f} s wall time ({_wall_ratio(summary, wall_s)}). "
              f"Trials per condition: "
              f"{len(summary['rows'][0]['sim_trials_N'])}. Rows marked *calibration* were "
-             "fitted (DESIGN.md Sec. 2); *prediction* rows were not.", "",
+             "fitted (the four G_p = 0 peaks, White at G_p = 0.8, Table III's reflectance "
+             "ratios); *prediction* rows were not. Impact force: the largest force of the first "
+             "contact episode (Table III and IV), the first peak after contact (Fig. 9). "
+             "Trials in which a table struck a rail end stop: "
+             f"{sum(sum(e.get('rail_stop', [])) for e in summary['rows'])}.", "",
              "| row | role | paper (N) | sim mean (N) | sim SD (N) | trials (N) | deviation |",
              "|---|---|---:|---:|---:|---|---:|"]
     for e in summary["rows"]:
@@ -224,6 +234,9 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
         dev = "-" if e["deviation_pct"] is None else f"{e['deviation_pct']:+.1f} %"
         trials = ", ".join(f"{v:.2f}" for v in e["sim_trials_N"])
         flag = "" if all(e["contact"]) else " (no contact in some trials)"
+        if any(e.get("rail_stop", [])):
+            flag += (f" (RAIL STOP struck in {sum(e['rail_stop'])} of {len(e['rail_stop'])} "
+                     "trials)")
         lines.append(f"| {e['id']}{flag} | {e['role']} | {paper} | {e['sim_mean_N']:.2f} | "
                      f"{e['sim_sd_N']:.3f} | {trials} | {dev} |")
     lines += ["", "## Impact reduction effect (Table III), % = 100 (none - case) / none", "",

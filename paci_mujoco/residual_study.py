@@ -3,7 +3,7 @@
 The paper (Sec. IV-B) explains Gray3's weaker impact reduction (Table III, 5.97 N against
 White's 3.81 N) by the faint signal left in the output after calibration: where the object's
 signal is small, the residual dominates xi and suppresses xi_dot / xi in ``eq:fp``. The
-residual is one of the sensor's free parameters (DESIGN.md Sec. 2), and the calibration set
+residual is one of the sensor's free parameters (the README, Results), and the calibration set
 does not identify it: White at G_p = 0.8 is the sensor's one data point, and it is used for the
 head's placement. This study asks what the paper's explanation needs:
 

@@ -109,6 +109,9 @@ class SensorSpec:
     dark_V: float = field(0.01, "dark output", ge=0, le=10)
     saturation_N: float | None = field(None, "symmetric limit on f_p (Sec. VI-C); left out: none",
                                        gt=0, le=1000)
+    fp_derivative: typing.Literal["log", "ratio"] = field(
+        "log", "the form of xi_dot / xi in Eq. (fp): log, ln(xi_k / xi_k-1) / dt (loses no "
+        "impulse to noise), or ratio, (xi_k - xi_k-1) / (dt xi_k), the form used before")
 
 
 @_SECTION

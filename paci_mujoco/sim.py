@@ -97,7 +97,8 @@ def build_virtual_force_from_spec(sc: Scenario, dt_s: float | None = None):
     if spec is None:
         return ViscousVirtualForce(sc.gp, facing=sc.facing, dt_s=dt_s,
                                    xi_floor_V=sc.detection_floor_V,
-                                   saturation_N=sc.sensor.saturation_N)
+                                   saturation_N=sc.sensor.saturation_N,
+                                   derivative=sc.sensor.fp_derivative)
     from paci_mujoco.plugins import build_plugin_virtual_force
 
     return build_plugin_virtual_force(

@@ -140,21 +140,20 @@ def make_task(raw: dict, where: str, overrides: dict, seed: int, *, point: int =
 
 def evaluate(task: Task) -> dict:
     """Run one trial and return its metrics (an `error` string instead where it fails)."""
-    from paci_mujoco.analysis.metrics import trial_metrics
+    from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.scenario import scenario_from_dict
     from paci_mujoco.sim import Simulation
 
     try:
         sc = scenario_from_dict(task.raw, where=task.where, overrides=task.overrides)
-        r = Simulation(sc, seed=task.seed).run()
-        m = trial_metrics(r.meas["t_s"], r.meas["contact_force_N"], r.meas["plant_x_m"],
-                          gap_m=r.meas.get("gap_m"))
+        sim = Simulation(sc, seed=task.seed)
+        m = simulation_metrics(sim, sim.run())
     except Exception as e:  # one failing point must not lose a thousand others
         return {"error": f"{type(e).__name__}: {e}"}
     return {"peak_force_N": m.peak_force_N, "max_force_N": m.max_force_N,
             "contact": m.contact_time_s is not None, "contact_time_s": m.contact_time_s,
             "precontact_displacement_m": m.precontact_displacement_m,
-            "second_peak": m.second_peak, "error": ""}
+            "second_peak": m.second_peak, "rail_stop": m.rail_stop, "error": ""}
 
 
 # -- running tasks: local processes or Ray ----------------------------------------------------
@@ -170,19 +169,23 @@ def _worker_init() -> None:
     single_threaded_blas()
 
 
-def _evaluate_on_ray(task: Task) -> dict:
-    """`evaluate` in a Ray worker, which does not start from our CLI: one BLAS thread."""
+def _call_on_ray(fn: Callable[[Any], dict], task: Any) -> dict:
+    """`fn(task)` in a Ray worker, which does not start from our CLI: one BLAS thread."""
     from paci_mujoco.threads import single_threaded_blas
 
     single_threaded_blas()
-    return evaluate(task)
+    return fn(task)
 
 
 class Executor:
     """Runs tasks and hands each result to a callback as it finishes; a context manager that
     keeps its process pool or Ray connection for several batches."""
 
-    def __init__(self, *, jobs: int = 1, backend: str = "local", address: str | None = None):
+    def __init__(self, *, jobs: int = 1, backend: str = "local", address: str | None = None,
+                 fn: Callable[[Any], dict] | None = None):
+        """`fn` is what runs one task (default `evaluate`, one trial); any picklable top-level
+        function of one picklable argument (e.g. one member of `paci-mujoco uncertainty`)."""
+        self.fn = fn if fn is not None else evaluate
         if jobs < 1:
             raise UserError(f"--jobs must be >= 1, got {jobs}")
         if backend not in ("local", "ray"):
@@ -241,7 +244,7 @@ class Executor:
                                 f"{' at ' + self.address if self.address else ''}: {first}"
                                 ) from None
             self._ray_started = True
-        self._remote = ray.remote(num_cpus=1, max_retries=1)(_evaluate_on_ray)
+        self._remote = ray.remote(num_cpus=1, max_retries=1)(_call_on_ray)
 
     def run(self, tasks: Iterable[Task], on_result: Callable[[Task, dict], None]) -> None:
         tasks = list(tasks)
@@ -251,11 +254,11 @@ class Executor:
             self._run_ray(tasks, on_result)
         elif self._pool is None:
             for t in tasks:
-                on_result(t, evaluate(t))
+                on_result(t, self.fn(t))
         else:
             from concurrent.futures import as_completed
 
-            futures = {self._pool.submit(evaluate, t): t for t in tasks}
+            futures = {self._pool.submit(self.fn, t): t for t in tasks}
             try:
                 for f in as_completed(futures):
                     on_result(futures[f], f.result())
@@ -266,7 +269,7 @@ class Executor:
 
     def _run_ray(self, tasks: list[Task], on_result) -> None:
         ray = self._ray
-        refs = {self._remote.remote(t): t for t in tasks}
+        refs = {self._remote.remote(self.fn, t): t for t in tasks}
         pending = list(refs)
         try:
             while pending:

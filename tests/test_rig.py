@@ -77,3 +77,34 @@ def test_bad_parameters_are_rejected():
         RigParams(obstacle_mass_kg=-1.0)
     with pytest.raises(ValueError, match="timestep_s"):
         RigParams(timestep_s=float("nan"))
+
+
+def _run(overrides):
+    from paci_mujoco.paths import SCENARIO_DIR
+    from paci_mujoco.scenario import load_scenario
+    from paci_mujoco.sim import Simulation
+
+    sc = load_scenario(SCENARIO_DIR / "table3_position_mode.toml",
+                       {"obstacle.start_jitter_m": 0.0, **overrides})
+    return Simulation(sc).run().meas
+
+
+def test_the_plate_contact_is_hertzian_in_stiffness():
+    # Hertz for a resin hemisphere (R = 10 mm) on acrylic, E* about 1.7 GPa: about 7e5 N/m at
+    # 2 N to 1.5e6 N/m at 20 N (README [8]). Penetration = minus the plate-apex gap.
+    m = _run({"controller.gp": 0.0})
+    f, gap = m["contact_force_N"], m["gap_m"]
+    sel = (f > 2.0) & (gap < 0)
+    k = np.median(f[sel] / -gap[sel])
+    assert 7e5 < k < 1.5e6, k
+
+
+def test_the_impact_force_has_no_single_sample_dips():
+    # Before README [8]'s fix the 5 g attachment left the nearly rigid plate for one step every
+    # few milliseconds: single-sample dips in the measured force.
+    m = _run({"controller.gp": 0.8})
+    f = m["contact_force_N"]
+    i0 = int(np.flatnonzero(f > 0.05)[0])
+    seg = f[i0:i0 + 400]
+    dips = (seg[1:-1] < seg[:-2] - 0.05) & (seg[1:-1] < seg[2:] - 0.05)
+    assert not dips.any(), np.flatnonzero(dips)

@@ -18,11 +18,11 @@
       <!-- Only the hemisphere and the acrylic plate collide: contype 2 meets conaffinity 2. -->
       <default class="contact_plate">
         <geom contype="0" conaffinity="2" condim="1" group="1" solref="0.0002 1"
-              solimp="0.99 0.999 0.0005 0.5 2"/>
+              solimp="0.7 0.7 0.001 0.5 2"/>
       </default>
       <default class="contact_tip">
         <geom contype="2" conaffinity="0" condim="1" group="1" solref="0.0002 1"
-              solimp="0.99 0.999 0.0005 0.5 2"/>
+              solimp="0.7 0.7 0.001 0.5 2"/>
       </default>
       <default class="servo">
         <general gaintype="fixed" biastype="affine" forcelimited="true" forcerange="-40 40"/>

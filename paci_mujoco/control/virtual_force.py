@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["ElasticVirtualForce", "ViscousVirtualForce"]
+__all__ = ["DERIVATIVES", "ElasticVirtualForce", "ViscousVirtualForce"]
+
+# The forms of xi_dot / xi (ViscousVirtualForce's `derivative`).
+DERIVATIVES = ("log", "ratio")
 
 
 def _check_facing(facing: int) -> int:
@@ -25,10 +28,20 @@ def _check_facing(facing: int) -> int:
 class ViscousVirtualForce:
     """The virtual viscous force of ``eq:fp``, ``f_p = G_p xi_dot / xi``, along x.
 
-    ``f_p_x = -facing * G_p * xi_dot / xi`` with xi_dot the backward difference of successive
-    filtered samples at the control rate. For the sensor model ``eq:xi`` this is ``eq:fp2``,
-    ``-G_p n d_dot / (d + d_o)`` along the sensor's axis pointing away from the object: the
-    reflectance, the LED power and the sensing element's gain cancel.
+    ``f_p_x = -facing * G_p * xi_dot / xi``, with ``xi_dot / xi`` from successive filtered
+    samples at the control rate in one of two forms (``derivative``):
+
+    - ``"log"`` (default): ``ln(xi_k / xi_{k-1}) / dt``, the backward difference of ``ln xi``.
+      Its sum over any run of ticks telescopes to ``ln(xi_end / xi_start)``, so the virtual
+      impulse of an approach is exactly ``G_p ln(xi_contact / xi_floor)`` whatever the noise
+      does on the way.
+    - ``"ratio"``: ``(xi_k - xi_{k-1}) / (dt xi_k)``. Equal to the log form to first order, but
+      ``1 - 1/r <= ln r`` for every step ratio r, so noise (r scattering about 1) always removes
+      impulse: with the rig's noise this form loses about a fifth of the virtual impulse.
+
+    For the sensor model ``eq:xi`` this is ``eq:fp2``, ``-G_p n d_dot / (d + d_o)`` along the
+    sensor's axis pointing away from the object: the reflectance, the LED power and the sensing
+    element's gain cancel.
 
     Parameters
     ----------
@@ -47,6 +60,8 @@ class ViscousVirtualForce:
         None: no limit. A number s >= 0: the force is clipped to [-s, s]. A pair (lo, hi): limits
         on the component pushing *away* from the object (``G_p xi_dot / xi``); ``(0, inf)`` keeps
         only the repelling force, which disables the "contact preservation" of Sec. VI-C.
+    derivative
+        ``"log"`` or ``"ratio"``, the form of xi_dot / xi (above).
     """
 
     def __init__(
@@ -57,6 +72,7 @@ class ViscousVirtualForce:
         dt_s: float,
         xi_floor_V: float,
         saturation_N: float | tuple[float, float] | None = None,
+        derivative: str = "log",
     ) -> None:
         self.gp_N_s = float(gp_N_s)
         self.facing = _check_facing(facing)
@@ -77,6 +93,10 @@ class ViscousVirtualForce:
             if not lo <= hi:
                 raise ValueError(f"saturation_N (lo, hi) needs lo <= hi, got {saturation_N}")
         self.saturation_N = saturation_N
+        if derivative not in DERIVATIVES:
+            raise ValueError(f"derivative must be one of {DERIVATIVES}, got {derivative!r}")
+        self.derivative = derivative
+        self._log = derivative == "log"
         self._lo_N = lo
         self._hi_N = hi
         self._prev_V: float | None = None
@@ -97,7 +117,10 @@ class ViscousVirtualForce:
             self.xi_dot_over_xi_1_s = 0.0
             self.f_p_N = 0.0
             return 0.0
-        ratio = (xi - prev) / (self.dt_s * xi)
+        if self._log:
+            ratio = math.log(xi / prev) / self.dt_s
+        else:
+            ratio = (xi - prev) / (self.dt_s * xi)
         away = self.gp_N_s * ratio
         if away < self._lo_N:
             away = self._lo_N
