@@ -222,7 +222,7 @@ class ImpactReductionEnv(gym.Env):
         return {"t_s": obs.t_s, "f_p_N": obs.f_p_N, "contact": bool(obs.contact)}
 
     def step(self, action):
-        from paci_mujoco.analysis.metrics import trial_metrics
+        from paci_mujoco.analysis.metrics import paper_rule, trial_metrics
 
         if self._thread is None:
             if getattr(self, "_ended_by_other", False):
@@ -256,7 +256,7 @@ class ImpactReductionEnv(gym.Env):
                              initial=0.0))
         reward = self._reward_from(max(f_all, self._f_max), max(r_all, self._r_max))
         m = trial_metrics(result.meas["t_s"], result.meas["contact_force_N"],
-                          result.meas["plant_x_m"])
+                          result.meas["plant_x_m"], rule=paper_rule(self.sc.situation))
         info = self._info(obs)
         info.update(peak_force_N=m.peak_force_N if m.contact_time_s is not None else None,
                     max_force_N=self._f_max, max_retreat_m=self._r_max,
