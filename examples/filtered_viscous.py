@@ -59,7 +59,7 @@ class FilteredViscous:
         prev, self._prev = self._prev, xi
         if prev is None:
             return 0.0
-        ratio = (xi - prev) / (self.dt * xi)
+        ratio = math.log(xi / prev) / self.dt  # as the built-in law (its `derivative="log"`)
         if self.alpha == 1.0:  # no filter: exactly Eq. (3)'s ratio
             self.xi_dot_over_xi_1_s = ratio
         else:

@@ -27,4 +27,4 @@ def test_readme_python_block_runs(i, tmp_path, monkeypatch, capsys):
         assert pm.read_mcap(tmp_path / "pd_hold.mcap").meta["complete"]
         assert (tmp_path / "pd_hold.rrd").stat().st_size > 0
     if "info['peak_force_N']" in BLOCKS[i]:
-        assert "peak 3.705 N" in out  # the README's claim, equal to `run`'s peak for seed 100
+        assert "peak 3.881 N" in out  # the README's claim, equal to `run`'s peak for seed 100

@@ -43,7 +43,7 @@ def _approach(alpha: float, *, residual_V: float, facing: int = 1):
         rng=None,
         ideal=residual_V == 0.0,  # no noise either way (noise_sd_V = 0)
     )
-    vf = ViscousVirtualForce(GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-4)
+    vf = ViscousVirtualForce(GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-4, derivative="ratio")
     xi = np.empty(N_SAMPLES // BLOCK)
     f = np.empty(N_SAMPLES // BLOCK)
     for k, block in enumerate(raw.reshape(-1, BLOCK)):
@@ -57,14 +57,15 @@ def _approach(alpha: float, *, residual_V: float, facing: int = 1):
 
 
 def test_first_update_returns_zero():
-    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3)
+    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3, derivative="ratio")
     assert vf.update(1.0) == 0.0
     assert vf.xi_dot_over_xi_1_s == 0.0
 
 
 @pytest.mark.parametrize("facing", [1, -1])
 def test_sign_pushes_away_from_an_approaching_object(facing):
-    vf = ViscousVirtualForce(GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-3)
+    vf = ViscousVirtualForce(GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-3,
+                             derivative="ratio")
     vf.update(1.0)
     f = vf.update(1.1)  # xi rising: approaching
     ratio = 0.1 / (DT_S * 1.1)
@@ -78,7 +79,7 @@ def test_sign_pushes_away_from_an_approaching_object(facing):
 
 def test_below_the_floor_the_sensor_reads_nothing():
     floor = 1e-3
-    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=floor)
+    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=floor, derivative="ratio")
     vf.update(0.0)
     for xi in (2e-4, -3e-4, 5e-4, 0.0):  # noise around zero output
         assert vf.update(xi) == 0.0
@@ -91,7 +92,8 @@ def test_below_the_floor_the_sensor_reads_nothing():
 
 
 def test_symmetric_saturation():
-    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3, saturation_N=5.0)
+    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3, saturation_N=5.0,
+                             derivative="ratio")
     vf.update(1.0)
     assert vf.update(2.0) == -5.0  # unclipped: -400 N
     assert vf.update(1.0) == 5.0
@@ -101,7 +103,8 @@ def test_symmetric_saturation():
 @pytest.mark.parametrize("facing", [1, -1])
 def test_repelling_only_saturation_disables_contact_preservation(facing):
     vf = ViscousVirtualForce(
-        GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-3, saturation_N=(0.0, math.inf)
+        GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-3, saturation_N=(0.0, math.inf),
+        derivative="ratio",
     )
     vf.update(1.0)
     assert vf.update(1.1) == pytest.approx(-facing * GP_N_S * 0.1 / (DT_S * 1.1), rel=1e-12)
@@ -111,7 +114,7 @@ def test_repelling_only_saturation_disables_contact_preservation(facing):
 
 
 def test_reset_forgets_the_previous_sample():
-    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3)
+    vf = ViscousVirtualForce(GP_N_S, facing=1, dt_s=DT_S, xi_floor_V=1e-3, derivative="ratio")
     vf.update(1.0)
     vf.update(1.2)
     vf.reset()
@@ -198,3 +201,15 @@ def test_residual_weakens_the_force_for_dark_objects():
     # Without the residual the ordering is gone: the forces are equal.
     for a in alphas[1:]:
         np.testing.assert_allclose(ideal[a][2][far], ideal[1.0][2][far], rtol=1e-9)
+
+
+@pytest.mark.parametrize("facing", [1, -1])
+def test_the_default_log_difference_is_the_backward_difference_of_ln_xi(facing):
+    vf = ViscousVirtualForce(GP_N_S, facing=facing, dt_s=DT_S, xi_floor_V=1e-3)
+    assert vf.derivative == "log"
+    vf.update(1.0)
+    assert vf.update(1.1) == pytest.approx(-facing * GP_N_S * math.log(1.1) / DT_S, rel=1e-12)
+    assert vf.xi_dot_over_xi_1_s == pytest.approx(math.log(1.1) / DT_S, rel=1e-12)
+    # Below the floor the sample reads as the floor: from 3 mV down to "nothing" (1 mV).
+    vf.update(3e-3)
+    assert vf.update(1e-6) == pytest.approx(facing * GP_N_S * math.log(3.0) / DT_S, rel=1e-12)
