@@ -1,0 +1,89 @@
+"""The ensemble's machinery without running members: the design, the summary, resuming."""
+
+import json
+
+import numpy as np
+import pytest
+
+from paci_mujoco.errors import UserError
+from paci_mujoco.experiments import paper_rows
+from paci_mujoco.uncertainty import (
+    PRIORS,
+    _load_members,
+    member_overrides,
+    nominal_params,
+    run_ensemble,
+    sample_params,
+    summarize,
+    write_outputs,
+)
+
+ROW_IDS = [r.id for r in paper_rows(include_extensions=False)]
+
+
+def test_every_prior_has_a_source_and_its_nominal_inside_its_range():
+    for p in PRIORS:
+        assert p.lo < p.hi and p.lo <= p.nominal <= p.hi, p
+        assert len(p.source) > 20, p.name
+
+
+def test_the_design_is_seeded_inside_the_priors_and_extensible():
+    a, b = sample_params(16, 3), sample_params(32, 3)
+    assert a == b[:16]  # a larger ensemble starts with the smaller one
+    assert a != sample_params(16, 4)
+    for p in PRIORS:
+        v = np.array([m[p.name] for m in b])
+        assert v.min() >= p.lo and v.max() <= p.hi
+        # space-filling: every quarter of the (log) range holds members
+        u = (np.log(v / p.lo) / np.log(p.hi / p.lo)) if p.log else (v - p.lo) / (p.hi - p.lo)
+        assert len(set(np.floor(4 * u).astype(int).clip(0, 3))) == 4
+
+
+def test_member_overrides_scale_the_servo_and_name_valid_keys():
+    from paci_mujoco.paths import SCENARIO_DIR
+    from paci_mujoco.scenario import load_scenario
+
+    o = member_overrides({**nominal_params(), "servo_bandwidth_scale": 2.0})
+    assert o["driver.position_kp_N_m"] == pytest.approx(4.0e5)
+    assert o["driver.position_kd_N_s_m"] == pytest.approx(900.0)
+    load_scenario(SCENARIO_DIR / "table3_position_mode.toml", o)  # every key is a valid key
+
+
+def _members(n=40):
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(n):
+        rows = {r: {"peak_N": 3.0 + 0.1 * rng.standard_normal(), "rail_stop": i == 0}
+                for r in ROW_IDS}
+        out.append({"index": i, "ok": i % 10 != 9, "reason": None if i % 10 != 9 else "x",
+                    "rows": rows if i % 10 != 9 else {}, "params": {}, "wall_s": 1.0})
+    return out
+
+
+def test_the_summary_takes_percentiles_over_accepted_members_only(tmp_path):
+    ms = _members()
+    s = summarize(ms)
+    assert s["members"] == 40 and s["accepted"] == 36 and len(s["rejected"]) == 4
+    e = next(r for r in s["rows"] if r["id"] == "table3/gray3")
+    vals = [m["rows"]["table3/gray3"]["peak_N"] for m in ms if m["ok"]]
+    assert e["lo_N"] == pytest.approx(np.percentile(vals, 5))
+    assert e["hi_N"] == pytest.approx(np.percentile(vals, 95))
+    assert e["inside"] is False and e["rail_stop_members"] == 1
+    write_outputs(tmp_path, {**s, "runs": []})
+    doc = json.loads((tmp_path / "uncertainty.json").read_text())
+    assert doc["members"] == 40
+    assert {"id", "paper_N", "median_N", "lo_N", "hi_N"} <= set(doc["rows"][0])
+    assert "0 of 10" in (tmp_path / "uncertainty.md").read_text()
+    assert (tmp_path / "uncertainty.png").stat().st_size > 0
+
+
+def test_an_interrupted_members_file_is_read_up_to_its_last_whole_line(tmp_path):
+    p = tmp_path / "members.jsonl"
+    p.write_text(json.dumps({"index": 0, "ok": True}) + "\n" + '{"index": 1, "o')
+    assert list(_load_members(p)) == [0]
+
+
+def test_a_directory_with_another_design_is_refused(tmp_path):
+    (tmp_path / "prepare.json").write_text(json.dumps({"design": {"seed": 1}, "prep": {}}))
+    with pytest.raises(UserError, match="another seed"):
+        run_ensemble(tmp_path, members=4, seed=2)
