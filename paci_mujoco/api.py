@@ -5,16 +5,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from paci_mujoco.analysis.metrics import TrialMetrics
-from paci_mujoco.analysis.metrics import trial_metrics as _trial_metrics
+from paci_mujoco.analysis.metrics import TrialMetrics, result_metrics
 from paci_mujoco.result import SimResult
 
 
 def trial_metrics(result: SimResult) -> TrialMetrics:
-    """The paper's metrics of one trial (peak impact force, contact time, pre-contact
-    displacement, second peak), from its 10 kHz measurement."""
-    m = result.meas
-    return _trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"], gap_m=m.get("gap_m"))
+    """The paper's metrics of one trial (peak impact force by the paper's definition for the
+    scenario's situation, contact time, pre-contact displacement, second peak), from its
+    10 kHz measurement."""
+    return result_metrics(result)
 
 
 def save_rerun(path: str | os.PathLike, result: SimResult, *, blueprint: bool = True) -> Path:

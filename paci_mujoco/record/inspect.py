@@ -6,16 +6,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-from paci_mujoco.analysis.metrics import paper_rule, reduction_effect_pct, trial_metrics
+from paci_mujoco.analysis.metrics import reduction_effect_pct, result_metrics
 from paci_mujoco.record.mcap_log import read_attachments, read_mcap
 from paci_mujoco.result import SimResult
 
 
 def _metrics(result: SimResult) -> dict[str, Any]:
-    m = result.meas
-    situation = (result.meta.get("scenario") or {}).get("situation")
-    return trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"], m.get("gap_m"),
-                         rule=paper_rule(situation)).as_dict()
+    return result_metrics(result).as_dict()
 
 
 def inspect_recording(

@@ -543,16 +543,18 @@ def _raw_virtual_force(xi_V: np.ndarray, gp: float, facing: float, period_s: flo
 
 def trial_events(result: SimResult) -> dict[str, tuple[float, float]]:
     """{"contact_onset": (t, force), "impact_peak": (t, force)} of a trial, by the paper's metrics
-    (Sec. IV-B: contact onset, the first peak after it); empty when nothing touched."""
-    from paci_mujoco.analysis.metrics import IMPACT_WINDOW_S, contact_index, impact_force
+    (contact onset, and the impact by the paper's definition for the trial's situation: the
+    first episode's largest force, Sec. IV-B, or the first peak, Fig. 9); empty when nothing
+    touched."""
+    from paci_mujoco.analysis.metrics import result_metrics
 
-    t, f = np.asarray(result.meas["t_s"]), np.asarray(result.meas["contact_force_N"], float)
-    i0 = contact_index(f)
-    if i0 is None:
+    met = result_metrics(result)
+    if met.contact_time_s is None:
         return {}
-    dt = float(t[1] - t[0]) if t.size > 1 else 1e-4
-    peak, ipk = impact_force(f, i0, int(round(IMPACT_WINDOW_S / dt)))
-    return {"contact_onset": (float(t[i0]), float(f[i0])), "impact_peak": (float(t[ipk]), peak)}
+    t, f = np.asarray(result.meas["t_s"]), np.asarray(result.meas["contact_force_N"], float)
+    i0 = int(np.searchsorted(t, met.contact_time_s))
+    return {"contact_onset": (float(t[i0]), float(f[i0])),
+            "impact_peak": (float(met.peak_time_s), float(met.peak_force_N))}
 
 
 def _log_events(rec: Any, result: SimResult) -> None:
