@@ -88,9 +88,9 @@ def robust_force(force_N: np.ndarray) -> np.ndarray:
     f = np.asarray(force_N, dtype=float)
     if f.size < MEDIAN_SAMPLES:
         return f.copy()
-    from scipy.ndimage import median_filter  # imported only where it is used
-
-    med = median_filter(f, size=MEDIAN_SAMPLES, mode="nearest")
+    h = MEDIAN_SAMPLES // 2  # a running median with the edges repeated (scipy's "nearest")
+    padded = np.concatenate((np.full(h, f[0]), f, np.full(h, f[-1])))
+    med = np.median(np.lib.stride_tricks.sliding_window_view(padded, MEDIAN_SAMPLES), axis=1)
     glitch = np.abs(f - med) > np.maximum(GLITCH_ABSOLUTE_N, GLITCH_RELATIVE * np.abs(med))
     return np.where(glitch, med, f)
 
