@@ -31,6 +31,14 @@ def _cli(*args, cwd=None, env=None):
                           text=True, cwd=cwd, timeout=300, env=e)
 
 
+def _main(capsys, *args):
+    """The command line in this process (no interpreter start-up): exit status and stderr."""
+    from paci_mujoco.cli import main
+
+    rc = main([str(a) for a in args])
+    return rc, capsys.readouterr().err
+
+
 def _scenario(tmp_path: Path, controller: str, *, name="s.toml", duration=0.3, extra="") -> Path:
     p = tmp_path / name
     p.write_text(textwrap.dedent(f"""
@@ -99,16 +107,16 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_a_plugin_that_cannot_be_built_is_exit_2_and_one_line(tmp_path, case):
+def test_a_plugin_that_cannot_be_built_is_exit_2_and_one_line(tmp_path, case, capsys):
     controller, module, words = BAD[case]
     mod = controller.split('"')[3].split(":")[0]
     if module:
         (tmp_path / f"{mod}.py").write_text(module)
     path = _scenario(tmp_path, controller)
-    r = _cli("run", str(path))
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
+    rc, err = _main(capsys, "run", path)
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, err
 
 
 RUNTIME = {
@@ -119,7 +127,7 @@ RUNTIME = {
 
 
 @pytest.mark.parametrize("case", sorted(RUNTIME))
-def test_a_plugin_that_fails_while_running_is_exit_2_and_one_line(tmp_path, case):
+def test_a_plugin_that_fails_while_running_is_exit_2_and_one_line(tmp_path, case, capsys):
     body, words = RUNTIME[case]
     mod = "plug_rt_" + case.replace(" ", "_").replace("-", "_")
     (tmp_path / f"{mod}.py").write_text(textwrap.dedent(f"""
@@ -137,10 +145,11 @@ def test_a_plugin_that_fails_while_running_is_exit_2_and_one_line(tmp_path, case
                 return {{}}
         """))
     path = _scenario(tmp_path, f'type = "python"\nclass = "{mod}:C"\n')
-    r = _cli("run", str(path), "--mcap", str(tmp_path / "x.mcap"))
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0] and "t = 0.05" in lines[0], r.stderr
+    rc, err = _main(capsys, "run", path, "--mcap", tmp_path / "x.mcap")
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "t = 0.05" in lines[0], err
+    assert mujoco.get_mjcb_control() is None
     # What was recorded up to the failure is kept, marked incomplete, beside the target under a
     # name that says so (the same line names it).
     assert "x.incomplete.mcap" in lines[0] and not (tmp_path / "x.mcap").exists()
@@ -328,10 +337,10 @@ def test_a_declared_paint_is_worn_by_default_and_darker_reads_less(tmp_path):
     ('{ name = "x", rgba = [1, 1, 1], nir_reflectance = 0.5, gloss = 1 }', "gloss"),
     ('"red"', "must be a table"),
 ])
-def test_bad_paints_name_the_key(tmp_path, paint, words):
+def test_bad_paints_name_the_key(tmp_path, paint, words, capsys):
     path = _scenario(tmp_path, 'type = "position"\n', extra=f"paint = {paint}")
-    r = _cli("run", str(path))
-    assert r.returncode == 2 and words in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    rc, err = _main(capsys, "run", path)
+    assert rc == 2 and words in err and len(err.splitlines()) == 1, err
 
 
 # -- scenarios by name -----------------------------------------------------------------------
