@@ -12,6 +12,7 @@ command. It needs the package index and about a minute or two, so it runs only w
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -79,7 +80,11 @@ def test_fresh_venv_installs_the_lock_and_runs(tmp_path):
         return done.stdout
 
     pip = (str(py), "-m", "pip", "--disable-pip-version-check")
-    sh(*pip, "install", "--quiet", "-c", str(LOCK), f"{ROOT}[test]")
+    # Build from a copy, so that the build leaves nothing (build/, *.egg-info) in the tree.
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", ".tools", "build", "out", "*.egg-info", "__pycache__", ".pytest_cache"))
+    sh(*pip, "install", "--quiet", "-c", str(LOCK), f"{src}[test]")
     sh(*pip, "check")
     # Every package installed is at the version the lock pins.
     frozen = {}
@@ -96,6 +101,6 @@ def test_fresh_venv_installs_the_lock_and_runs(tmp_path):
     assert "paci-mujoco 0.1" in sh(str(bin_dir / "paci-mujoco"), "--version")
     scenario = sh(str(py), "-c", "from importlib.resources import files; "
                   "print(files('paci_mujoco._scenarios') / 'table3_position_mode.toml')").strip()
-    assert str(ROOT) not in scenario, scenario
+    assert str(ROOT) not in scenario and str(src) not in scenario, scenario
     out = sh(str(bin_dir / "paci-mujoco"), "run", scenario, "--trials", "1", "--json")
     assert '"peak_force_N"' in out
