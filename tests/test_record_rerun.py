@@ -316,31 +316,40 @@ def test_contact_onset_and_impact_peak_are_marked(saved):
     assert any("impact peak" in str(x) for x in lines), lines
 
 
-def _viscous(result, gp=0.8, period=1e-3):
+def _viscous(result, form, gp=0.8, period=1e-3):
     """The synthetic trial with f_p made by the viscous law as the simulation applies it:
-    xi floored (here at its 30th percentile, so the floor acts), backward difference at the
-    control period."""
+    xi floored (here at its 30th percentile, so the floor acts), the backward difference of
+    ln xi ("log") or (xi_k - xi_(k-1)) / (T xi_k) ("ratio") at the control period."""
     r = result.truncated(len(result.meas["t_s"]), len(result.ctrl["t_s"]))
     floor = float(np.percentile(r.ctrl["xi_V"], 30))
     r.meta.update(complete=True, control_period_s=period)
-    r.meta["scenario"] = {**r.meta["scenario"], "controller": {"kind": "pacic", "gp": gp}}
+    r.meta["scenario"] = {**r.meta["scenario"], "controller": {"kind": "pacic", "gp": gp},
+                          "sensor": {"fp_derivative": form}}
     xi = np.maximum(np.asarray(r.ctrl["xi_V"], float), floor)
     ratio = np.zeros(xi.size)
-    ratio[1:] = (xi[1:] - xi[:-1]) / (period * xi[1:])
+    if form == "log":
+        ratio[1:] = np.diff(np.log(xi)) / period
+    else:
+        ratio[1:] = (xi[1:] - xi[:-1]) / (period * xi[1:])
     r.ctrl["xi_dot_over_xi_1_s"] = ratio
     r.ctrl["f_p_N"] = -gp * ratio
     return r
 
 
-def test_fp_plot_has_the_unfloored_law_and_a_range_from_the_data(result, tmp_path):
-    r = _viscous(result)
+@pytest.mark.parametrize("form", ["log", "ratio"])
+def test_fp_plot_has_the_unfloored_law_and_a_range_from_the_data(result, tmp_path, form):
+    r = _viscous(result, form)
     path = tmp_path / "viscous.rrd"
     rec = open_stream("save", path)
     log_to_rerun(r, rec)
     rec.disconnect()
     xi = np.asarray(r.ctrl["xi_V"], float)
-    expected = np.zeros(xi.size)
-    expected[1:] = -0.8 * (xi[1:] - xi[:-1]) / (1e-3 * xi[1:])  # facing +1, no floor
+    assert np.all(xi > 0)  # the synthetic output: both forms are defined everywhere
+    expected = np.zeros(xi.size)  # facing +1, no floor
+    if form == "log":
+        expected[1:] = -0.8 * np.log(xi[1:] / xi[:-1]) / 1e-3
+    else:
+        expected[1:] = -0.8 * (xi[1:] - xi[:-1]) / (1e-3 * xi[1:])
     data = _load(path)
     got = data["/plots/virtual_force/f_p_unfloored"]["Scalars:scalars"]
     assert np.allclose(got, expected, rtol=1e-12, atol=1e-12, equal_nan=True)
@@ -453,3 +462,11 @@ def test_saved_trials_are_one_unit_with_the_mcap_logs_rules(result, tmp_path):
         "x_trial0.incomplete.rrd", "x_trial0.rrd", "x_trial1.incomplete.rrd", "x_trial1.rrd"]
     partial = _load(tmp_path / "x_trial1.incomplete.rrd")["/plots/force/contact"]
     assert len(partial["sim_time"]) == 100
+
+
+def test_the_unfloored_log_law_is_undefined_where_xi_is_not_positive():
+    from paci_mujoco.record.rerun_log import _raw_virtual_force
+
+    got = _raw_virtual_force(np.array([0.1, -0.01, 0.2, 0.4]), 0.5, -1.0, 1e-3, "log")
+    assert got[0] == 0.0 and np.isnan(got[1]) and np.isnan(got[2])
+    assert got[3] == pytest.approx(0.5 * np.log(2.0) / 1e-3)  # facing -1 flips the sign

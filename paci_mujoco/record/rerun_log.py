@@ -50,8 +50,9 @@ _SERIES = (
     ("sensor", "filtered", "meas", "xi_filt_V", "filtered", (23, 190, 207)),
     ("virtual_force", "f_p", "ctrl", "f_p_N", "f_p acted on (xi floored)", (227, 119, 194)),
 )
-# G_p xi_dot / xi from the unfloored xi: what the floor keeps from the controller. Derived from
-# the control table when the logged f_p is the scenario's viscous law (see `_raw_virtual_force`).
+# G_p xi_dot / xi from the unfloored xi, in the scenario's derivative form: what the floor keeps
+# from the controller. Derived from the control table when the logged f_p is the scenario's
+# viscous law (see `_raw_virtual_force`).
 _RAW_FP = ("virtual_force", "f_p_unfloored", "G_p xi_dot/xi without the floor",
            (170, 170, 170, 110))
 # Event markers on the force plot (SeriesPoints) and in the text log.
@@ -506,18 +507,24 @@ def _y_ranges(result: SimResult) -> dict[str, tuple[float, float]]:
             "virtual_force": (-fp_lim, fp_lim)}
 
 
-def _raw_fp_params(meta: dict[str, Any]) -> tuple[float, float, float] | None:
-    """(G_p, facing, control period) when the trial's f_p is the scenario's viscous law.
+def _raw_fp_params(meta: dict[str, Any]) -> tuple[float, float, float, str] | None:
+    """(G_p, facing, control period, derivative form) when the trial's f_p is the scenario's
+    viscous law; the form is the scenario's ``sensor.fp_derivative`` ("log", the default, or
+    "ratio").
 
     None when the scenario names no G_p; the series is then left out rather than guessed. The
     streamer also checks every block of rows against the logged f_p and ratio (`_fp_is_viscous`)
     and stops the series when they disagree (a plug-in law or a saturation).
     """
-    controller = (meta.get("scenario") or {}).get("controller") or {}
+    scenario = meta.get("scenario") or {}
+    controller = scenario.get("controller") or {}
     gp, period = controller.get("gp"), meta.get("control_period_s")
     if not isinstance(gp, int | float) or isinstance(gp, bool) or not period:
         return None
-    return float(gp), float(meta.get("facing") or 1.0), float(period)
+    form = (scenario.get("sensor") or {}).get("fp_derivative", "log")
+    if form not in ("log", "ratio"):
+        return None
+    return float(gp), float(meta.get("facing") or 1.0), float(period), form
 
 
 def _fp_is_viscous(ctrl: dict[str, np.ndarray], rows: slice, gp: float, facing: float) -> bool:
@@ -529,14 +536,22 @@ def _fp_is_viscous(ctrl: dict[str, np.ndarray], rows: slice, gp: float, facing: 
     return bool(np.allclose(fp, law, rtol=1e-9, atol=1e-9))
 
 
-def _raw_virtual_force(xi_V: np.ndarray, gp: float, facing: float, period_s: float) -> np.ndarray:
-    """``-facing G_p (xi_k - xi_(k-1)) / (T xi_k)`` from the unfloored filtered output, the first
-    sample 0 (as the law starts); NaN where xi is 0."""
+def _raw_virtual_force(xi_V: np.ndarray, gp: float, facing: float, period_s: float,
+                       form: str = "log") -> np.ndarray:
+    """The viscous law of Eq. (1) on the unfloored filtered output: ``-facing G_p r`` with
+    ``r = ln(xi_k / xi_(k-1)) / T`` ("log") or ``(xi_k - xi_(k-1)) / (T xi_k)`` ("ratio"); the
+    first sample 0 (as the law starts), NaN where the form is undefined (xi <= 0 for the log,
+    xi = 0 for the ratio): that is what the floor is for."""
     xi = np.asarray(xi_V, dtype=np.float64)
     out = np.zeros(xi.size)
     if xi.size > 1:
         with np.errstate(divide="ignore", invalid="ignore"):
-            out[1:] = -facing * gp * (xi[1:] - xi[:-1]) / (period_s * xi[1:])
+            if form == "log":
+                r = np.log(xi[1:] / xi[:-1]) / period_s
+                r[(xi[1:] <= 0.0) | (xi[:-1] <= 0.0)] = np.nan
+            else:
+                r = (xi[1:] - xi[:-1]) / (period_s * xi[1:])
+            out[1:] = -facing * gp * r
     out[~np.isfinite(out)] = np.nan
     return out
 
