@@ -87,3 +87,20 @@ def test_a_directory_with_another_design_is_refused(tmp_path):
     (tmp_path / "prepare.json").write_text(json.dumps({"design": {"seed": 1}, "prep": {}}))
     with pytest.raises(UserError, match="another seed"):
         run_ensemble(tmp_path, members=4, seed=2)
+
+
+
+@pytest.mark.ray
+def test_members_run_through_the_sweep_executor_on_ray():
+    # The real member function on Ray workers; an empty member fails at once and says why,
+    # without losing the others (no simulation runs).
+    pytest.importorskip("ray")
+    from paci_mujoco.sweep import Executor
+    from paci_mujoco.uncertainty import run_member
+
+    got = {}
+    with Executor(jobs=2, backend="ray", fn=run_member) as ex:
+        ex.run([{"index": i, "params": {}, "prep": {}} for i in range(3)],
+               lambda t, r: got.update({r["index"]: r}))
+    assert sorted(got) == [0, 1, 2]
+    assert all(not r["ok"] and r["reason"].startswith("KeyError") for r in got.values())
