@@ -39,6 +39,10 @@ from paci_mujoco.sensors.chain import SensorChainParams, build_chain
 from paci_mujoco.sensors.photoreflector import Photoreflector
 
 _CONTROLLER_ONLY_KEYS = ("gp", "saturation_N", "virtual_force")
+try:  # what np.interp calls for real input after its checks
+    from numpy._core.multiarray import interp as _C_INTERP
+except ImportError:  # another numpy layout: np.interp itself
+    _C_INTERP = None
 
 
 class VirtualForce(Protocol):
@@ -259,19 +263,17 @@ class Simulation:
         from operator import itemgetter
 
         self._part_getter = itemgetter(*self._part_cols) if self._n_part_cols > 1 else None
-        self._kernel = self.chain.block_kernel(self.spt, self._plate_V)
-        spt, n_t = self.spt, self.n_ticks
-        if self._kernel is not None and n_t > 1:
-            # Tick k >= 1 filters samples (k - 1) spt + 1 ... k spt: row k - 1 of these views.
-            def rows_of(a: np.ndarray) -> list[np.ndarray]:
-                return list(a[1:1 + (n_t - 1) * spt].reshape(n_t - 1, spt))
-
-            self._raw_rows = rows_of(self.xi_raw)
-            self._meas_rows = rows_of(self.xi_meas)
-            self._filt_rows = rows_of(self.xi_filt)
+        max_obj = float(np.max(np.abs(self.pr._lut_V))) if self.sensor_law is self.pr else None
+        self._law = self.sensor_law.object_output_V
+        if self.sensor_law is self.pr and _C_INTERP is not None:
+            # np.interp without its Python wrapper (the same C function, the same values).
+            xp, fp, c_interp = self.pr._lut_gap, self.pr._lut_V, _C_INTERP
+            self._law = lambda gap: c_interp(gap, xp, fp, None, None)
+        spt = self.spt
         noise = next((st for st in self.chain.stages if hasattr(st, "reserve")), None)
         if noise is not None:  # the whole trial's noise drawn now, the same stream
             noise.reserve(self.n_steps + 2 * spt)
+        self._kernel = self.chain.block_kernel(self.spt, self._plate_V, max_obj)
 
     def _history_index(self, count: int) -> np.ndarray:
         """Indices into `MjData.history` of the last `count` samples of every sensor, shaped
@@ -330,8 +332,9 @@ class Simulation:
         if k and kernel is not None:
             gap = np.dot(rows[i - spt + 1:i + 1], self._gap_w)
             gap += self._gap0
-            xi = kernel(self.sensor_law.object_output_V(gap), self._raw_rows[k - 1],
-                        self._meas_rows[k - 1], self._filt_rows[k - 1])
+            lo = i - spt + 1
+            xi = kernel(self._law(gap), self.xi_raw[lo:i + 1], self.xi_meas[lo:i + 1],
+                        self.xi_filt[lo:i + 1])
         else:
             lo = i - spt + 1
             j0 = lo if lo >= 0 else 0

@@ -260,3 +260,19 @@ def test_the_history_loop_calls_python_once_per_tick():
     sim.run()
     assert len(calls) == sim.n_ticks
     np.testing.assert_allclose(np.diff(calls), sim.period, rtol=1e-9)
+
+
+def test_an_adc_that_saturates_keeps_its_clipping_and_both_loops_agree():
+    """The lean tick skips the ADC's clipping only where no sample can reach full scale; here
+    White at 10 V plus the plate goes over the +-10 V range."""
+    sc = _sc("table3_position_mode.toml", {"sensor.white_contact_V": 10.0,
+                                           "obstacle.start_gap_m": 0.02, "controller.gp": 0.0,
+                                           "scenario.duration_s": 0.3})
+    sim = Simulation(sc)
+    cells = dict(zip(sim._kernel.__code__.co_freevars,
+                     (c.cell_contents for c in sim._kernel.__closure__), strict=True))
+    assert cells["clip"] is True
+    new = sim.run()
+    ref = Simulation(sc, reference_loop=True).run()
+    _assert_same(ref, new)
+    assert new.meas["xi_raw_V"].max() + sim.pr.params.dark_V > 10.0  # it did saturate

@@ -427,7 +427,7 @@ class SignalChain:
         for stage in self.stages:
             stage.reset()
 
-    def block_kernel(self, block_len: int, offset_V: float):
+    def block_kernel(self, block_len: int, offset_V: float, max_obj_V: float | None = None):
         """A lean form of `process` for the simulation's 1 kHz tick, or None.
 
         For the rig's chain (dark -> [noise] -> [ADC] -> calibration -> block low-pass of
@@ -437,6 +437,10 @@ class SignalChain:
         `block_len` samples) with no temporaries and no per-stage calls. It returns the last
         filtered sample. It may be used only once the low-pass has its state (after the first
         `process`); blocks of any other length go through `process`.
+
+        `max_obj_V` bounds |obj| (the tabulated law's largest output; None: no bound). With the
+        noise drawn ahead, the ADC's clipping is then skipped where no sample can reach full
+        scale: clipping a value below the limit leaves it unchanged, so the output is the same.
         """
         st, k = self.stages, 0
 
@@ -466,7 +470,16 @@ class SignalChain:
             q_lsb, q_inv, q_max, q_fs = quant.lsb_V, quant._inv_lsb, quant._max_code, \
                 quant.full_scale_V
 
+        clip = q_max is not None
+        if clip and max_obj_V is not None:
+            pool = noise._pool[noise._next:] if noise is not None else np.zeros(1)
+            bound = (abs(max_obj_V) + abs(off) + abs(dark_V) + float(np.max(np.abs(pool)))) \
+                * q_inv * (1.0 + 1e-9) + 1.0
+            clip = not bound < q_max
+        pool_id = [id(noise._pool)] if noise is not None else None
+
         def kernel(obj, raw, meas, filt) -> float:
+            nonlocal clip
             add(obj, off, out=raw)  # the optical output: object + plate
             add(raw, dark_V, out=x)  # DarkCurrent
             if noise is not None:  # AdditiveNoise
@@ -474,12 +487,15 @@ class SignalChain:
                 if j + n > noise._pool.shape[0]:
                     noise.reserve(n)
                     j = noise._next
+                if id(noise._pool) != pool_id[0]:  # drawn anew: the clipping bound is void
+                    pool_id[0] = id(noise._pool)
+                    clip = q_max is not None
                 add(noise._pool[j:j + n], x, out=x)
                 noise._next = j + n
             if q_lsb is not None:  # Quantizer
                 mul(x, q_inv, out=x)
                 rint(x, out=x)
-                if q_max is not None:
+                if clip:
                     minimum(x, q_max, out=x)
                     maximum(x, -q_max, out=x)
                 mul(x, q_lsb, out=x)
