@@ -15,7 +15,8 @@ Every figure is CPU time of this process (`time.process_time`, all its threads),
 on the machine changes it less than wall time. The rounds are interleaved so that drift (other
 load, frequency changes) hits every variant alike. Ratios are bare time / variant time within
 each round (steps per second of the variant over bare); the report gives the median over the
-rounds with the minimum and maximum.
+rounds with the minimum and maximum. One untimed round of every variant goes first (imports,
+first-use costs). `mcap_cpu_overhead` is the log's cost relative to the loop alone.
 """
 
 from __future__ import annotations
@@ -158,6 +159,9 @@ def run_bench(repeats: int = 5, duration_s: float | None = None, *, rerun: bool 
         except ImportError:
             pass
     times: dict[str, list[float]] = {"bare": []} | {k: [] for k, _ in variants}
+    _bare_s(sc, traj)  # one untimed round first: imports and first-use costs out of the figures
+    for _, record in variants:
+        _closed_s(sc, record)
     for r in range(repeats):
         order = [("bare", None)] + variants
         if r % 2:  # alternate the order: neither variant always runs first
