@@ -39,6 +39,22 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
+def json_line(doc) -> str:
+    """`doc` as one line of JSON with every non-finite number as null (JSON has no NaN)."""
+    import math
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(doc), allow_nan=False, default=str)
+
+
 def _finite_or_none(x):
     """A number for JSON: None where it is missing or not finite (JSON has no NaN)."""
     import math
@@ -147,7 +163,7 @@ def cmd_run(a) -> int:
            "n_contact": sum(t["peak_force_N"] is not None for t in out),
            "logs": [str(p) for p in written]}
     if a.json:
-        print(json.dumps(doc, allow_nan=False))
+        print(json_line(doc))
     else:
         for t in out:
             if t["peak_force_N"] is None:
@@ -247,7 +263,7 @@ def cmd_inspect(a) -> int:
     from paci_mujoco.record.inspect import format_inspection, inspect_recording
 
     d = inspect_recording(Path(a.recording), Path(a.baseline) if a.baseline else None)
-    print(json.dumps(d, default=str) if a.json else format_inspection(d))
+    print(json_line(d) if a.json else format_inspection(d))
     return 0
 
 
@@ -271,7 +287,7 @@ def cmd_design(a) -> int:
         raise UserError(f"design: {e}") from None
     d = r.as_dict()
     if a.json:
-        print(json.dumps(d))
+        print(json_line(d))
     else:
         print(f"omega_i = {d['omega_i']:g} rad/s, zeta_i = {d['zeta_i']:g}: the transition "
               f"condition eq:omega_a_condition_best needs {d['omega_a_min']:g} <= omega_a < "
@@ -318,10 +334,13 @@ def cmd_calibrate(a) -> int:
 
 
 def cmd_characterize(a) -> int:
+    from paci_mujoco.outputs import check_output_file
     from paci_mujoco.sensors.characterize import characterize
 
+    if a.out:
+        check_output_file(a.out, "--out")
     d = characterize(Path(a.out) if a.out else None)
-    print(json.dumps(d) if a.json else
+    print(json_line(d) if a.json else
           f"fit of eq:xi over {d['range_m'][0] * 1e3:.0f}-{d['range_m'][1] * 1e3:.0f} mm: "
           f"n = {d['n']:.3f}, d_o = {1e3 * d['d_o_m']:.2f} mm, max error "
           f"{d['max_rel_error_pct']:.2f} %")
@@ -344,6 +363,15 @@ def cmd_residual_study(a) -> int:
     except ValueError:
         raise UserError(f"--residuals must be comma-separated numbers in V (e.g. 0.002,0.1,0.2), "
                         f"got {a.residuals!r}") from None
+    import math
+
+    if not residuals or not all(math.isfinite(v) and 0.0 <= v <= 10.0 for v in residuals):
+        raise UserError(f"--residuals must be numbers in [0, 10] V, got {a.residuals!r}")
+    if a.trials < 1 or a.jobs < 1:
+        raise UserError(f"--trials and --jobs must be >= 1, got {a.trials} and {a.jobs}")
+    from paci_mujoco.outputs import check_output_tree
+
+    check_output_tree(a.out, "--out")
     t0 = time.perf_counter()
     with tqdm(total=len(residuals), desc="residuals", disable=not sys.stderr.isatty()) as bar:
         study = run_study(residuals, trials=a.trials, jobs=a.jobs, progress=bar.update)
@@ -380,7 +408,7 @@ def cmd_bench(a) -> int:
     from paci_mujoco.bench import run_bench
 
     d = run_bench(repeats=a.repeats)
-    print(json.dumps(d) if a.json else "\n".join(f"{k}: {v:.4g}" for k, v in d.items()))
+    print(json_line(d) if a.json else "\n".join(f"{k}: {v:.4g}" for k, v in d.items()))
     return 0
 
 

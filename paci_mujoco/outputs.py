@@ -56,6 +56,19 @@ def check_output_dir(path: str | os.PathLike, flag: str) -> Path:
     return p
 
 
+def check_output_tree(path: str | os.PathLike, flag: str) -> Path:
+    """A folder that is or can be made with its parents: nothing on the way is a file."""
+    p = Path(path)
+    q = p
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    if q.exists() and not q.is_dir():
+        raise UserError(f"{flag} {p}: {q} is a file, not a folder")
+    if not os.access(q, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {p}: the folder {q} is not writable")
+    return p
+
+
 def _fsync_dir(folder: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(folder, os.O_RDONLY)

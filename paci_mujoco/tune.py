@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import math
 import statistics
 import sys
@@ -697,12 +696,19 @@ def cmd_tune(a) -> int:
                      no_second_peak=True if a.no_second_peak else None,
                      omega_a=True if a.omega_a else None, trials=a.trials)
     out = Path(a.out) if a.out else Path("out") / f"tune_{spec.name}"
+    from paci_mujoco.outputs import check_output_tree
+
+    check_output_tree(out, "--out")  # a file in the way is refused before anything runs
+    if a.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {a.jobs}")
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     with _progress_bar(None) as bar:
         res = tune(spec, out, jobs=a.jobs, backend=a.backend, address=a.address,
                    progress=bar.update, log=log)
     if a.json:
-        print(json.dumps(res.as_dict()))
+        from paci_mujoco.cli import json_line
+
+        print(json_line(res.as_dict()))  # no NaN: a condition without contact is null
     else:
         if res.best is not None:
             print(f"tuned {_describe(res.best, spec)}")

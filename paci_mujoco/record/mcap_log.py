@@ -556,6 +556,9 @@ def _open_checked(path: Path) -> Any:
         raise UserError(f"{path}: no such file")
     if path.is_dir():
         raise UserError(f"{path}: is a folder, not an MCAP file")
+    if not path.is_file():
+        raise UserError(f"{path}: is not a regular file (a device, FIFO or socket), not an MCAP "
+                        "file")
     try:
         f = open(path, "rb")  # noqa: SIM115 - returned to the caller, closed there
     except OSError as e:
