@@ -64,9 +64,9 @@ ROWS: list[tuple[str, str]] = [
     ("a bool as a controller number", f"{RUN} --set controller.M_a=true"),
     ("text as a controller number", f"{RUN} --set 'controller.M_a=\"1\"'"),
     ("sweep --out onto a PNG (destroyed it)",
-     "cp $ROOT/docs/rerun_table3_white.png pic.png && md5sum pic.png | cut -c1-8 && "
-     "paci-mujoco sweep scenarios/sweeps/gp_color.toml --out pic.png --png p.png; "
-     "md5sum pic.png | cut -c1-8"),
+     "cp $ROOT/docs/example/fig9_force.png pic.png && paci-mujoco sweep "
+     "scenarios/sweeps/gp_color.toml --out pic.png --png p.png; rc=$?; cmp -s pic.png "
+     "$ROOT/docs/example/fig9_force.png && echo 'pic.png unchanged'; exit $rc"),
     ("calibrate into the package (rewrote it silently)",
      "paci-mujoco calibrate --out $ROOT/paci_mujoco/data/calibration.toml"),
     ("README sequence: run with 3 trials --mcap run.mcap, then inspect run.mcap",
@@ -75,7 +75,13 @@ ROWS: list[tuple[str, str]] = [
     ("README sequence as written now",
      f"paci-mujoco run {S} --set obstacle.speed_m_s=-0.4 --trials 1 --mcap run.mcap | tail -1 "
      "&& paci-mujoco inspect run.mcap | head -1"),
-    ("inspect ... | head", "paci-mujoco inspect run.mcap | head -2"),
+    ("inspect ... | head (a reader that leaves early)",
+     "paci-mujoco inspect run.mcap | true; echo \"exit of inspect: ${PIPESTATUS[0]}\""),
+    ("--json of a log without contact", "paci-mujoco run scenarios/table4_pacic.toml --trials 1 "
+     "--set scenario.duration_s=0.2 --mcap nc.mcap > /dev/null && paci-mujoco inspect nc.mcap "
+     "--json | grep -o '\"peak_force_N\": [a-z0-9.]*'"),
+    ("40 single bit flips in a log (15 changed the data with exit 0, 3 ZstdError tracebacks)",
+     "python $ROOT/benchmarks/defects.py --flips run.mcap 40"),
     ("doubled prefix (argparse errors)", "paci-mujoco run"),
     ("bare paci-mujoco", "paci-mujoco | head -1"),
     ("--viewer without a display", f"DISPLAY= WAYLAND_DISPLAY= {RUN} --viewer "
@@ -84,11 +90,30 @@ ROWS: list[tuple[str, str]] = [
 
 
 def first_line(p: subprocess.CompletedProcess) -> str:
-    for text in (p.stderr, p.stdout):
-        lines = [ln for ln in text.strip().splitlines() if ln.strip()]
-        if lines:
-            return " / ".join(lines[:2]) if text is p.stdout and len(lines) > 1 else lines[0]
-    return "(no output)"
+    err = [ln for ln in p.stderr.strip().splitlines() if ln.strip()]
+    out = [ln for ln in p.stdout.strip().splitlines() if ln.strip()]
+    parts = err[:1] + out[:2]
+    return " / ".join(parts) if parts else "(no output)"
+
+
+def flips(path: str, n: int) -> None:
+    """`n` single bit flips at random places of `path`, each read by `paci-mujoco inspect`."""
+    import collections
+    import random
+
+    data = Path(path).read_bytes()
+    rng = random.Random(1)
+    seen: collections.Counter = collections.Counter()
+    for _ in range(n):
+        d = bytearray(data)
+        d[rng.randrange(len(d))] ^= 1 << rng.randrange(8)
+        Path("flip.mcap").write_bytes(bytes(d))
+        p = subprocess.run(["paci-mujoco", "inspect", "flip.mcap", "--json"], capture_output=True,
+                           text=True)
+        lines = len(p.stderr.strip().splitlines())
+        tb = "Traceback" in p.stderr
+        seen[f"exit {p.returncode}" + (", traceback" if tb else f", {lines} line(s)")] += 1
+    print(f"{n} flips: " + ", ".join(f"{v} {k}" for k, v in sorted(seen.items())))
 
 
 def cell(text: str) -> str:
@@ -135,4 +160,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    if len(sys.argv) == 4 and sys.argv[1] == "--flips":
+        flips(sys.argv[2], int(sys.argv[3]))
+    else:
+        sys.exit(main())

@@ -96,13 +96,47 @@ def toml_literal(v) -> str:
     return str(v)
 
 
+def _in_range_keys() -> dict[str, tuple[float, float, type]]:
+    """Numeric keys with their declared bounds, for values that pass the declaration."""
+    from paci_mujoco.schema import _base_type, _bounds
+
+    out = {}
+    for sec, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            finfo = cls.__pydantic_fields__[f.name]
+            base, _ = _base_type(finfo.annotation)
+            b = _bounds(finfo)
+            if base in (int, float) and ("ge" in b or "gt" in b) and ("le" in b or "lt" in b):
+                lo, hi = b.get("ge", b.get("gt")), b.get("le", b.get("lt"))
+                out[f"{sec}.{f.name}"] = (lo, hi, base)
+    for k in ("scenario.duration_s", "scenario.trials", "scenario.seed") + tuple(TABLE_KEYS):
+        out.pop(k, None)
+    return out
+
+
+IN_RANGE = _in_range_keys()
+
+
+@st.composite
+def in_range(draw):
+    key = draw(st.sampled_from(sorted(IN_RANGE)))
+    lo, hi, kind = IN_RANGE[key]
+    if kind is int:
+        return key, draw(st.integers(int(lo), int(min(hi, 10**6))))
+    return key, draw(st.floats(lo, hi, exclude_min=True, exclude_max=True))
+
+
 @st.composite
 def cases(draw):
     base = draw(st.sampled_from(BASES))
-    overrides = draw(st.lists(st.tuples(st.sampled_from(KEYS), values), max_size=4))
+    if draw(st.integers(0, 2)) == 0:  # values the declarations accept: the physics decides
+        overrides = draw(st.lists(in_range(), min_size=1, max_size=3))
+    else:
+        overrides = draw(st.lists(st.tuples(st.sampled_from(KEYS), values), max_size=4))
     raw_sets = (draw(st.lists(st.text(max_size=12), max_size=1))  # text, maybe no KEY=VALUE
                 if draw(st.integers(0, 4)) == 0 else [])
-    simulate = draw(st.integers(0, 9)) == 0  # about one case in ten simulates
+    # About one case in ten simulates in the suite, one in three in the campaign.
+    simulate = draw(st.integers(0, 2 if CAMPAIGN else 9)) == 0
     # A case that only validates asks for 100 s, which the lowered memory limit refuses last,
     # after every other check had its say.
     duration = draw(st.sampled_from([0.05, 0.1, 0.3])) if simulate else 100.0
