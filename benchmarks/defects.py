@@ -86,6 +86,8 @@ ROWS: list[tuple[str, str]] = [
     ("bare paci-mujoco", "paci-mujoco | head -1"),
     ("--viewer without a display", f"DISPLAY= WAYLAND_DISPLAY= {RUN} --viewer "
      "--set scenario.duration_s=0.2 2>&1 | head -1"),
+    ("--viewer with an unreachable display (MuJoCo ended the process)",
+     f"DISPLAY=:99 {RUN} --viewer --set scenario.duration_s=0.2"),
 ]
 
 

@@ -190,6 +190,23 @@ def _write_log(logs, k: int, result, sc) -> None:
     logs.write(k, lambda tmp: write_mcap(tmp, result, attachments=_attachments(sc)))
 
 
+def _display_opens() -> bool:
+    """Whether GLFW can open the display. MuJoCo's viewer ends the process when it cannot, so
+    the display is tried first, here, where a failure is only a False."""
+    import warnings
+
+    try:
+        import glfw
+    except Exception:
+        return False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return bool(glfw.init())
+        except Exception:
+            return False
+
+
 def _with_viewer(sim, on_chunk):
     """MuJoCo's passive viewer, synced every chunk of ticks; without a display, a message."""
     import os
@@ -198,6 +215,11 @@ def _with_viewer(sim, on_chunk):
                                                  or os.environ.get("WAYLAND_DISPLAY")):
         print("paci-mujoco: --viewer needs a display (DISPLAY is not set); simulating without "
               "the viewer", file=sys.stderr)
+        return on_chunk
+    if not _display_opens():
+        print(f"paci-mujoco: --viewer cannot open the display "
+              f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}; simulating "
+              "without the viewer", file=sys.stderr)
         return on_chunk
     try:
         import mujoco.viewer

@@ -208,3 +208,17 @@ def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path,
     assert all((tmp_path / f"run_trial{k}.mcap").read_bytes() == b"old complete"
                for k in range(3))
     assert read_mcap(tmp_path / "run_trial1.incomplete.mcap").meta["complete"] is False
+
+
+@pytest.mark.parametrize("display", ["", ":99"])
+def test_viewer_without_a_reachable_display_says_so_and_goes_on(display):
+    import os
+
+    env = dict(os.environ, DISPLAY=display, WAYLAND_DISPLAY="")
+    p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli", "run", str(PACIC), "--trials",
+                        "1", "--viewer", "--set", "scenario.duration_s=0.1"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--viewer" in lines[0] and "without the viewer" in lines[0]
+    assert "no contact within duration_s" in p.stdout
