@@ -312,7 +312,7 @@ def cmd_design(a) -> int:
         print(json_line(d))
     else:
         print(f"omega_i = {d['omega_i']:g} rad/s, zeta_i = {d['zeta_i']:g}: the transition "
-              f"condition eq:omega_a_condition_best needs {d['omega_a_min']:g} <= omega_a < "
+              f"condition Eq. (38) needs {d['omega_a_min']:g} <= omega_a < "
               f"{d['omega_a_max']:g} rad/s")
         print(f"recommended admittance part: zeta_a = 1, omega_a = {d['omega_a']:.4g} rad/s "
               f"(margin {d['margin']:g}), satisfied: {d['satisfied']}")
@@ -363,7 +363,7 @@ def cmd_characterize(a) -> int:
         check_output_file(a.out, "--out")
     d = characterize(Path(a.out) if a.out else None)
     print(json_line(d) if a.json else
-          f"fit of eq:xi over {d['range_m'][0] * 1e3:.0f}-{d['range_m'][1] * 1e3:.0f} mm: "
+          f"fit of Eq. (6) over {d['range_m'][0] * 1e3:.0f}-{d['range_m'][1] * 1e3:.0f} mm: "
           f"n = {d['n']:.3f}, d_o = {1e3 * d['d_o_m']:.2f} mm, max error "
           f"{d['max_rel_error_pct']:.2f} %")
     return 0
@@ -512,7 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-nfev", type=int, default=40, help="most function evaluations of the "
                    "least-squares fit (default 40)")
     r.set_defaults(func=cmd_calibrate)
-    r = sub.add_parser("characterize", help="fit eq:xi to the emulated sensor")
+    r = sub.add_parser("characterize", help="fit Eq. (6) to the emulated sensor")
     r.add_argument("--out", help="PNG of output against distance for the eight colours")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_characterize)

@@ -78,7 +78,7 @@ def make_figures(out_dir: Path, summary: dict, outcomes: dict) -> list[Path]:
                     label=f"obstacle apex - plate ({row})")
     if drew:
         ax.set(xlabel="time (s)", ylabel="position (mm)", ylim=(-160, 120),
-               title="Behaviour of the impact reduction (fig:snap_onlyadm)")
+               title="Behaviour of the impact reduction (Fig. 6)")
         ax.legend(fontsize=7)
         fig.tight_layout()
         paths.append(out_dir / "snap_onlyadm_positions.png")

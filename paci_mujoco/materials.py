@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 # Table III, "Reflectance ratio to White (%)": the sensor output at contact relative to White.
-# This is calibration data (DESIGN.md Sec. 2); `paci-mujoco calibrate` turns it into the NIR
+# This is calibration data (README, Results); `paci-mujoco calibrate` turns it into the NIR
 # reflectances stored in paci_mujoco/data/calibration.toml.
 PAPER_REFLECTANCE_RATIO = {
     "white": 1.0, "gray1": 0.765, "gray2": 0.541, "gray3": 0.300,

@@ -288,7 +288,7 @@ def report(s: dict) -> str:
               "contact. Darker paints are detected later (closer) and get less impulse.",
               "- During the chase the plant moves with the obstacle and the admittance part "
               "M_a x_v'' + D_a x_v' + K_a x_v = f_p holds with M_a x_v'' near zero on average "
-              "(first figure): f_p balances D_a x_v' + K_a x_v. With eq:fp2, "
+              "(first figure): f_p balances D_a x_v' + K_a x_v. With Eq. (7), "
               "f_p = G_p n (-d_dot) / (d + d_o), so the closing speed at contact is "
               "(D_a x_v' + K_a x_v) d_o / (G_p n): no reflectance in it; paint reaches it only "
               "through the retreat x_v.",

@@ -309,7 +309,7 @@ def _reference_1d_markdown(points: list[dict], paper: dict) -> list[str]:
         return []
     lines = ["## The same question in an independent 1D model", "",
              "paci_mujoco/analysis/reference_1d.py shares no code with the rig: the sensor is "
-             "eq:xi (n = 4.34, d_o = 29 mm) with the rig's detection floor, the plant rides "
+             "Eq. (6) (n = 4.34, d_o = 29 mm) with the rig's detection floor, the plant rides "
              "rigidly on x_v, the contact is a spring and damper. Nothing is re-fitted per "
              "column, so White is a prediction here too.", "",
              "| row | paper (N) | " + " | ".join(

@@ -183,7 +183,7 @@ def load_tune(path: str | Path, *, max_displacement_m: float | None = None,
         raise UserError(f"{where}: 'tune.objective' must be max or mean, got {objective!r}")
     gp_range = _pair(where, "tune.gp_range", top.get("gp_range", [0.0, 2.0]))
     if gp_range[0] < 0:
-        raise UserError(f"{where}: 'tune.gp_range' must be >= 0 (G_p of eq:fp), got {gp_range}")
+        raise UserError(f"{where}: 'tune.gp_range' must be >= 0 (G_p of Eq. (1)), got {gp_range}")
     grid = check_int(where, "tune.grid", top.get("grid", 21), 2)
     xatol = _number(where, "tune.xatol", top.get("xatol", 0.005), positive=True)
     limit = top.get("max_precontact_displacement_m")
@@ -250,7 +250,7 @@ def _with_omega_a(spec: TuneSpec, top: dict, where: str) -> TuneSpec:
     ctype = sc.controller.get("type")
     if ctype not in _OMEGA_KEYS:
         raise UserError(f"{where}: omega_a tuning needs a pacic, fujiki or pacac controller (the "
-                        f"transition condition eq:omega_a_condition_best is written for its "
+                        f"transition condition Eq. (38) is written for its "
                         f"contact impedance); {spec.scenario_path.name} has type {ctype!r}")
     ka, ki, kz, kza = _OMEGA_KEYS[ctype]
     c = sc.controller
@@ -267,7 +267,7 @@ def _with_omega_a(spec: TuneSpec, top: dict, where: str) -> TuneSpec:
         a, b = _pair(where, "tune.omega_a_range", top["omega_a_range"])
         if a < lo or b > hi:
             raise UserError(f"{where}: 'tune.omega_a_range' {[a, b]} must lie inside "
-                            f"[{lo:g}, {hi:g}) (eq:omega_a_condition_best with omega_i = "
+                            f"[{lo:g}, {hi:g}) (Eq. (38) with omega_i = "
                             f"{c[ki]:g}, zeta_i = {c[kz]:g})")
     else:
         a, b = lo, hi
@@ -595,7 +595,7 @@ def write_markdown(res: TuneResult, path: Path) -> None:
              f"scenario.duration_s",
              f"- search: grid of {s.grid} over G_p in [{s.gp_range[0]:g}, {s.gp_range[1]:g}], "
              f"then scipy.optimize.minimize_scalar (bounded, xatol {s.xatol:g})"
-             + (f"; omega_a in {list(s.omega_a_values)} (eq:omega_a_condition_best: "
+             + (f"; omega_a in {list(s.omega_a_values)} (Eq. (38): "
                 f"[{s.omega_a_condition[0]:g}, {s.omega_a_condition[1]:g}))" if s.omega_a else ""),
              ""]
     if res.best is not None:
@@ -733,7 +733,7 @@ def add_parser(sub, add_backend_args) -> None:
     r.add_argument("--no-second-peak", action="store_true",
                    help="reject G_p with a second force peak")
     r.add_argument("--omega-a", action="store_true",
-                   help="tune omega_a too, inside eq:omega_a_condition_best")
+                   help="tune omega_a too, inside Eq. (38)")
     r.add_argument("--trials", type=int, help="trials per condition (overrides the file)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_tune)

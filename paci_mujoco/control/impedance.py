@@ -72,7 +72,7 @@ class ImpedancePart:
         form = check_choice(name, "form", form, FORMS)
         if form == "mi_equals_m" and not math.isclose(params.M, m, rel_tol=1e-12):
             raise ControllerError(
-                f"{name}: form 'mi_equals_m' (eq:input_imp3) takes M = m_model_kg; "
+                f"{name}: form 'mi_equals_m' (Eq. (21)) takes M = m_model_kg; "
                 f"got M={params.M}, m_model_kg={m}"
             )
         self.params = params

@@ -48,7 +48,7 @@ def characterize(png: Path | None = None) -> dict:
         for c, y in curves.items():
             ax.semilogy(gaps * 1e3, y, label=c, color=paint(c).rgba[:3] if c != "white" else "k")
         ax.semilogy(gaps[sel] * 1e3, xi_model(gaps[sel], g, d_o, n), "r--",
-                    label=f"eq:xi fit, n={n:.2f}, d_o={d_o * 1e3:.1f} mm")
+                    label=f"Eq. (6) fit, n={n:.2f}, d_o={d_o * 1e3:.1f} mm")
         ax.set(xlabel="gap plate - hemisphere (mm)", ylabel="sensor output (V)",
                title="Emulated photoreflector")
         ax.legend(fontsize=7)
