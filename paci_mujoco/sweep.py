@@ -519,19 +519,23 @@ def axis_values(name: str, spec: Any, where: str, mode: str) -> list | dict:
         if not {"low", "high"} <= keys:
             raise UserError(f"{bad}: a random axis needs low and high")
         lo, hi, log = spec["low"], spec["high"], spec.get("log", False)
-        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (lo, hi)) \
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                   for x in (lo, hi)) \
                 or not lo < hi or not isinstance(log, bool) or (log and lo <= 0):
             raise UserError(f"{bad}: needs numbers low < high (low > 0 with log = true), got "
                             f"{spec}")
         return {"low": float(lo), "high": float(hi), "log": log}
     if keys <= _GRID_KEYS and {"start", "stop"} <= keys and len(keys & {"num", "step"}) == 1:
         start, stop = spec["start"], spec["stop"]
-        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (start, stop)):
-            raise UserError(f"{bad}: start and stop must be numbers, got {spec}")
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                   for x in (start, stop)):
+            raise UserError(f"{bad}: start and stop must be finite numbers, got {spec}")
         if "num" in spec:
             n = spec["num"]
             if not isinstance(n, int) or isinstance(n, bool) or n < 1:
                 raise UserError(f"{bad}: num must be an integer >= 1, got {n!r}")
+            if n > _MAX_POINTS:
+                raise UserError(f"{bad}: num = {n} values is too many (at most {_MAX_POINTS})")
             if n == 1:
                 return [_clean(start)]
             return [_clean(start + (stop - start) * i / (n - 1)) for i in range(n)]

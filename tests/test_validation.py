@@ -222,3 +222,58 @@ def test_viewer_without_a_reachable_display_says_so_and_goes_on(display):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "--viewer" in lines[0] and "without the viewer" in lines[0]
     assert "no contact within duration_s" in p.stdout
+
+
+@pytest.mark.parametrize("axis, words", [
+    ('{ start = 0.0, stop = 1.0, num = 1000000000 }', "too many"),
+    ('{ start = 0.0, stop = nan, num = 3 }', "finite numbers"),
+    ('[0.0, nan]', "'controller.gp'"),
+])
+def test_sweep_sizes_and_values_are_checked_before_anything_runs(tmp_path, axis, words):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'[sweep]\nscenario = "{SCENARIO_DIR / "table3_position_mode.toml"}"\n'
+                     f'[axes]\n"controller.gp" = {axis}\n')
+    p = _cli("sweep", str(sweep), "--out", str(tmp_path / "t.csv"), timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], p.stderr
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_sweep_out_onto_a_file_that_is_not_its_table_leaves_it_untouched(tmp_path):
+    png = tmp_path / "plot.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)))
+    before = png.read_bytes()
+    p = _cli("sweep", str(SCENARIO_DIR / "sweeps" / "gp_color.toml"), "--out", str(png),
+             "--png", str(tmp_path / "p.png"))
+    assert p.returncode == 2 and "is not this sweep's results table" in p.stderr, p.stderr
+    assert png.read_bytes() == before
+
+
+def test_reproduce_out_is_replaced_as_one_unit_or_not_at_all(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.md").write_text("the previous report")
+    p = _cli("reproduce", "--quick", "--out", str(out), "--jobs", "0")
+    assert p.returncode == 2
+    assert (out / "report.md").read_text() == "the previous report"
+    (tmp_path / "afile").write_text("x")
+    p = _cli("reproduce", "--quick", "--out", str(tmp_path / "afile"))
+    assert p.returncode == 2 and "is a file" in p.stderr
+
+
+def test_replaced_folder_swaps_whole_or_leaves_the_old_one(tmp_path):
+    from paci_mujoco.outputs import ReplacedFolder
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.md").write_text("old")
+    with pytest.raises(KeyboardInterrupt), ReplacedFolder(out) as stage:
+        (stage / "report.md").write_text("half")
+        raise KeyboardInterrupt
+    assert (out / "report.md").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    with ReplacedFolder(out) as stage:
+        (stage / "report.md").write_text("new")
+    assert (out / "report.md").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
