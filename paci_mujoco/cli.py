@@ -115,7 +115,7 @@ def cmd_run(a) -> int:
                 sim.on_chunk = _with_viewer(sim, on_chunk)
             try:
                 r = sim.run()
-            except BaseException:
+            except BaseException as e:
                 if recordings is not None:
                     with contextlib.suppress(Exception):
                         st.close(sim.partial_result())
@@ -125,7 +125,7 @@ def cmd_run(a) -> int:
                         print("paci-mujoco: the run did not finish; its Rerun recordings are "
                               "marked incomplete: " + ", ".join(map(str, kept)), file=sys.stderr)
                 if logs is not None:
-                    _write_log(logs, k, sim.partial_result(), sc)
+                    _write_log(logs, k, _before_divergence(sim.partial_result(), e), sc)
                 raise
             if st is not None:
                 st.close(r)
@@ -182,6 +182,24 @@ def cmd_run(a) -> int:
         if written:
             print("wrote " + ", ".join(map(str, written)))
     return 0
+
+
+def _before_divergence(result, error: BaseException):
+    """A diverged run's partial result without what MuJoCo simulated after resetting the state
+    (the rows from the divergence on); other results unchanged."""
+    from paci_mujoco.divergence import Diverged
+
+    if not isinstance(error, Diverged):
+        return result
+    t = error.t_s
+    result.meas = {k: v[result.meas["t_s"] < t] for k, v in result.meas.items()}
+    result.ctrl = {k: v[result.ctrl["t_s"] < t] for k, v in result.ctrl.items()}
+    if result.rays is not None:
+        keep = result.rays["t_s"] < t
+        result.rays = {k: (v[keep] if k in ("t_s", "dist_m", "intensity") else v)
+                       for k, v in result.rays.items()}
+    result.meta["diverged_at_s"] = t
+    return result
 
 
 def _write_log(logs, k: int, result, sc) -> None:

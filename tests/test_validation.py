@@ -136,12 +136,21 @@ def test_no_contact_is_null_in_json_and_said_in_words():
     assert "no contact within duration_s" in p.stdout and " N," not in p.stdout
 
 
-def test_a_diverged_run_stops_with_one_line_and_no_result():
+def test_a_diverged_run_stops_with_one_line_and_no_result(tmp_path):
+    from paci_mujoco.record.mcap_log import read_mcap
+
     p = _cli("run", str(PACIC), "--trials", "1", "--json", "--set", "rig.timestep_s=0.0005",
-             "--set", "sensor.cutoff_hz=200", "--set", "rig.contact_stiffness_N_m=1e8")
+             "--set", "sensor.cutoff_hz=200", "--set", "rig.contact_stiffness_N_m=1e8",
+             "--mcap", str(tmp_path / "d.mcap"))
     assert p.returncode == 1 and p.stdout == "", p.stdout
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "diverged at t = " in lines[0] and "contact_compliance" in lines[0]
+    # The log keeps what came before the divergence, never the rows MuJoCo made after its reset.
+    r = read_mcap(tmp_path / "d.incomplete.mcap")
+    t_div = r.meta["diverged_at_s"]
+    assert r.meta["complete"] is False and r.meas["t_s"].size > 0
+    t = r.meas["t_s"]
+    assert t.max() < t_div and (t.size < 2 or bool((t[1:] > t[:-1]).all()))
 
 
 def _good_log(tmp_path: Path) -> Path:

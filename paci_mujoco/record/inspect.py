@@ -40,6 +40,7 @@ def inspect_recording(
         "seed": result.meta.get("seed"),
         "package_version": result.meta.get("package_version"),
         "complete": bool(result.meta.get("complete", True)),
+        "diverged_at_s": result.meta.get("diverged_at_s"),
         "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
         "n_samples": int(t.size),
         "measurement_rate_hz": result.measurement_rate_hz if t.size > 1 else None,
@@ -76,7 +77,9 @@ def format_inspection(d: dict[str, Any]) -> str:
     def row(label: str, value: str) -> str:
         return f"{label:<28}{value}"
 
-    status = "complete" if d["complete"] else "INCOMPLETE (the run was interrupted)"
+    status = "complete" if d["complete"] else "INCOMPLETE (the run did not finish)"
+    if d.get("diverged_at_s") is not None:
+        status = f"INCOMPLETE (its physics diverged at t = {d['diverged_at_s']:.4f} s)"
     rate = d.get("measurement_rate_hz")
     lines = [
         row("recording", f"{d['path']} ({status})"),
