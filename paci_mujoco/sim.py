@@ -300,8 +300,7 @@ class Simulation:
 
     def _copy_history(self, i: int, count: int) -> None:
         """Rows i ... i + count - 1 (each state's full sensor row) from the sensor history."""
-        np.take(self._hist, self._history_index(count), out=self._rows[i:i + count],
-                mode="clip")
+        self._hist.take(self._history_index(count), out=self._rows[i:i + count], mode="clip")
 
     def _flush_ctrl(self) -> None:
         pending = getattr(self, "_pending", None)

@@ -15,6 +15,7 @@ None of this imports MuJoCo.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -212,9 +213,34 @@ def _design_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
         raise ValueError(f"order must be a positive integer, got {order}")
     if not 0.0 < cutoff_hz < 0.5 * fs_hz:
         raise ValueError(f"cutoff_hz must be in (0, fs_hz / 2), got {cutoff_hz} at {fs_hz}")
+    return _designed(int(order), float(cutoff_hz), float(fs_hz)).copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _designed(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
+    """The design, once per process for each filter (callers get a copy)."""
     import scipy.signal  # most of a second to import: only once a filter is built
 
-    return scipy.signal.butter(int(order), cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    return scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+
+
+@functools.lru_cache(maxsize=32)
+def _zi_unit(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
+    import scipy.signal
+
+    zi = scipy.signal.sosfilt_zi(_designed(order, cutoff_hz, fs_hz))
+    zi.setflags(write=False)
+    return zi
+
+
+@functools.lru_cache(maxsize=32)
+def _lifted(order: int, cutoff_hz: float, fs_hz: float, block_len: int) -> tuple[int, np.ndarray]:
+    """The block-lifted matrix of the cascade (read-only: it is shared), and the state size."""
+    a_n, b_n, c_n, d_n = _lift(*_cascade_state_space(_designed(order, cutoff_hz, fs_hz)),
+                               block_len)
+    m = np.block([[a_n, b_n], [c_n, d_n]])
+    m.setflags(write=False)
+    return a_n.shape[0], m
 
 
 class _LowPass:
@@ -228,7 +254,8 @@ class _LowPass:
         import scipy.signal
 
         self._sosfilt = scipy.signal.sosfilt
-        self._zi_unit = scipy.signal.sosfilt_zi(self.sos)  # steady state for a unit input
+        # steady state for a unit input
+        self._zi_unit = _zi_unit(self.order, self.cutoff_hz, self.fs_hz)
         self._zi: np.ndarray | None = None  # shape (n_sections, 2); None until the first sample
 
     def reset(self) -> None:
@@ -346,9 +373,7 @@ class ButterworthLowPass(_LowPass):
         if int(block_len) != block_len or block_len < 1:
             raise ValueError(f"block_len must be a positive integer, got {block_len}")
         self.block_len = int(block_len)
-        a_n, b_n, c_n, d_n = _lift(*_cascade_state_space(self.sos), self.block_len)
-        self._nz = a_n.shape[0]
-        self._m = np.block([[a_n, b_n], [c_n, d_n]])
+        self._nz, self._m = _lifted(self.order, self.cutoff_hz, self.fs_hz, self.block_len)
         self._v = np.zeros(self._nz + self.block_len)  # [state; input block]
 
     def reset(self) -> None:
