@@ -1,15 +1,19 @@
 """The loop: MuJoCo physics at 10 kHz, a 1 kHz control tick from the control callback.
 
-Every physics step MuJoCo calls the control callback (`mujoco.set_mjcb_control`) before it
-computes actuation. The callback stores the step's sensor readings (the 10 kHz measurement);
-every `steps_per_tick`-th call it also runs the tick: the photoreflector's output for the samples
-since the last tick, the signal chain, the virtual force, the obstacle's driver program, the
-controller, and the plant's driver command, which then holds until the next tick.
+MuJoCo calls the control callback (`mujoco.set_mjcb_control`) in a physics step before it
+computes actuation. The callback is installed for the first step of every tick only, and it
+runs the tick: the photoreflector's output for the samples since the last tick, the signal
+chain, the virtual force, the obstacle's driver program, the controller, and the plant's driver
+command, which then holds until the next tick. The tick's other steps run with no Python in the
+loop. Every sensor has a history of `steps_per_tick` samples (MuJoCo's `nsample`), which MuJoCo
+fills at every step; one copy after the tick's steps moves those rows (the 10 kHz measurement)
+out of it. `reference_loop=True` runs the plain form, a callback at every step that copies the
+sensor row and runs the tick every `steps_per_tick`-th call: the same arrays, bit for bit.
 
 The force sensor is an acceleration-stage sensor: in the callback of step i it still holds the
-value computed for the state of step i-1. The recorded force is shifted back by one sample so
-that every 10 kHz row is one state; the controller sees the force 0.1 ms late, as a real
-sampled force sensor would be.
+value computed for the state of step i-1 (the history holds each state's own value). The
+recorded force is that of each row's state; the controller sees the force 0.1 ms late, as a
+real sampled force sensor would be.
 """
 
 from __future__ import annotations
