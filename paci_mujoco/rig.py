@@ -28,8 +28,8 @@ class RigParams:
     scenario file's (scenarios/README.md is generated from them)."""
 
     plant_mass_kg: float = field(0.5, "plant table's moving mass (paper, Sec. IV-C) [3]",
-                                 gt=0, le=100)
-    obstacle_mass_kg: float = field(0.229, "obstacle table's moving mass [6]", gt=0, le=100)
+                                 ge=0.05, le=100)
+    obstacle_mass_kg: float = field(0.229, "obstacle table's moving mass [6]", ge=0.05, le=100)
     contact_stiffness_N_m: float = field(1.0e4, "stiffness of the hemisphere's compliance [8]",
                                          gt=0, le=1e8)
     contact_damping_N_s_m: float = field(5.0, "damping of the hemisphere's compliance [8]",
@@ -39,7 +39,7 @@ class RigParams:
     obstacle_friction_N: float = field(1.0, "obstacle guide's Coulomb friction (estimate) [2]",
                                        ge=0, le=100)
     timestep_s: float = field(1.0e-4, "physics step; must divide the control period [1]",
-                              gt=0, le=0.01)
+                              ge=1e-6, le=0.01)
     sensor_standoff_m: float = field(0.007, "element faces to the plate's front face [5]",
                                      gt=0, le=0.05)
 

@@ -125,7 +125,7 @@ class ScenarioSection:
     trials: int = field(1, "trials per run; trial k uses seed + k", ge=1, le=MAX_TRIALS)
     seed: int = field(1, "seeds the sensor noise and the start jitter", ge=0, lt=2**63)
     control_rate_hz: float = field(1000.0, "control tick; its period must be a whole number "
-                                   "of physics steps", gt=0, le=1e5)
+                                   "of physics steps (at most 1000 of them)", ge=1, le=1e5)
     model: str | None = field(None, "MJCF scene, relative to the scenario file (left out: the "
                               "rig's scene.xml)")
     calibration: str | None = field(None, "calibration file written by `paci-mujoco calibrate`,"
@@ -404,6 +404,10 @@ def validate(sc: Scenario, where: str) -> None:
     if dt > period * (1 + 1e-9):
         raise bad("rig.timestep_s", f"<= the control period {period:g} s", dt)
     ratio = period / dt
+    if not math.isfinite(ratio) or round(ratio) > MAX_STEPS_PER_TICK:
+        raise bad("scenario.control_rate_hz", f">= {1 / (MAX_STEPS_PER_TICK * dt):g} Hz (at most "
+                  f"{MAX_STEPS_PER_TICK} physics steps of {dt:g} s per control period)",
+                  sc.control_rate_hz)
     if abs(ratio - round(ratio)) > 1e-6 * ratio:
         raise bad("scenario.control_rate_hz", f"a rate whose period is a whole number of physics "
                   f"steps of {dt:g} s (the period is {ratio:.6g} steps)", sc.control_rate_hz)

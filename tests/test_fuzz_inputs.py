@@ -207,9 +207,16 @@ def check_case(case, tmp: Path) -> str:
     argv = ["run", str(path), "--json", *flags]
     for s in sets:
         argv += ["--set", s]
-    rc, out, err = _run(argv)
+    here = os.getcwd()
+    os.chdir(tmp)  # MuJoCo writes its warnings (C level, not sys.stderr) to ./MUJOCO_LOG.TXT
+    try:
+        rc, out, err = _run(argv)
+    finally:
+        os.chdir(here)
     lines = err.strip().splitlines()
     assert "Traceback" not in err, err
+    warned = tmp / "MUJOCO_LOG.TXT"
+    assert rc != 0 or not warned.exists(), f"exit 0 after MuJoCo warned: {warned.read_text()}"
     if rc == 0:
         doc = _finite_json(out)
         for t in doc["trials"]:

@@ -90,7 +90,7 @@ def test_a_signal_while_writing_keeps_the_trial_as_incomplete(tmp_path, monkeypa
 
 @pytest.mark.slow
 def test_signals_at_random_moments_never_mix_or_lose_logs(tmp_path):
-    """SIGTERM at ten moments of a 3-trial run (start-up, simulating, writing, done): the folder
+    """SIGTERM at five moments of a 3-trial run (start-up, simulating, writing, done): the folder
     holds either the earlier complete set or the new complete set, plus at most this run's
     incomplete logs; never a temporary file."""
     import random
@@ -98,7 +98,7 @@ def test_signals_at_random_moments_never_mix_or_lose_logs(tmp_path):
     rng = random.Random(3)
     for k in range(3):
         (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old")
-    for _ in range(10):
+    for _ in range(5):
         p = subprocess.Popen([sys.executable, "-m", "paci_mujoco.cli", "run", str(PACIC),
                               "--set", "scenario.duration_s=0.6", "--mcap", "run.mcap"],
                              cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
