@@ -32,7 +32,8 @@ clipped).
 ``info``: ``t_s`` and ``f_p_N`` (the paper's virtual force for this tick, computed by the
 scenario's virtual-force law whatever the action), ``contact`` (the rig's contact flag); at
 the last step also ``peak_force_N`` (the paper's impact force of the trial, None without
-contact), ``max_retreat_m`` and ``result`` (the whole SimResult, as `run` records it).
+contact), ``contact_time_s``, ``rail_stop`` (a table struck an end stop), ``max_retreat_m``
+and ``result`` (the whole SimResult, as `run` records it).
 
 Reward, per tick: ``-(force_weight_per_N * dF + retreat_weight_per_m * dR)``, where dF is how
 much the largest contact force so far grew this tick and dR how much the largest retreat so far
@@ -222,7 +223,7 @@ class ImpactReductionEnv(gym.Env):
         return {"t_s": obs.t_s, "f_p_N": obs.f_p_N, "contact": bool(obs.contact)}
 
     def step(self, action):
-        from paci_mujoco.analysis.metrics import paper_rule, trial_metrics
+        from paci_mujoco.analysis.metrics import simulation_metrics
 
         if self._thread is None:
             if getattr(self, "_ended_by_other", False):
@@ -255,12 +256,12 @@ class ImpactReductionEnv(gym.Env):
         r_all = float(np.max(-(s * result.meas["plant_x_m"] - self.sc.plant.start_x_m),
                              initial=0.0))
         reward = self._reward_from(max(f_all, self._f_max), max(r_all, self._r_max))
-        m = trial_metrics(result.meas["t_s"], result.meas["contact_force_N"],
-                          result.meas["plant_x_m"], rule=paper_rule(self.sc.situation))
+        m = simulation_metrics(self._sim, result)  # as `paci-mujoco run` computes them
         info = self._info(obs)
         info.update(peak_force_N=m.peak_force_N if m.contact_time_s is not None else None,
                     max_force_N=self._f_max, max_retreat_m=self._r_max,
-                    contact_time_s=m.contact_time_s, result=result)
+                    contact_time_s=m.contact_time_s, rail_stop=bool(m.rail_stop),
+                    result=result)
         return (np.array([obs.xi_V, self._last_ratio, obs.x_m, obs.v_m_s, obs.f_c_N]),
                 reward, False, True, info)
 

@@ -65,7 +65,8 @@ def test_check_env_passes():
 
 
 @pytest.mark.parametrize("scenario, seed", [("table3_position_mode", 100),
-                                            ("table4_pacic", 201)])
+                                            ("table4_pacic", 201),
+                                            ("fig9_trajectory", 3)])
 def test_the_pacic_policy_reproduces_run(scenario, seed):
     """The policy that returns info["f_p_N"] gives `paci-mujoco run`'s peak (to 1 %)."""
     env = gym.make(penv.ENV_ID, scenario=scenario)
@@ -75,6 +76,7 @@ def test_the_pacic_policy_reproduces_run(scenario, seed):
     assert steps == round(env.unwrapped.sc.duration_s * 1000)  # one step per 1 kHz tick
     assert info["peak_force_N"] == pytest.approx(ref["peak_force_N"], rel=0.01)
     assert info["contact_time_s"] == pytest.approx(ref["contact_time_s"], abs=1e-3)
+    assert info["rail_stop"] == ref["rail_stop"]
 
 
 def test_zero_action_is_the_run_without_virtual_force():
