@@ -552,8 +552,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=cmd_bench)
     from paci_mujoco.sweep import add_parsers as add_sweep_parsers
+    from paci_mujoco.uncertainty import add_parser as add_uncertainty_parser
 
     add_sweep_parsers(sub)
+    add_uncertainty_parser(sub)
     return p
 
 

@@ -104,3 +104,13 @@ def test_members_run_through_the_sweep_executor_on_ray():
                lambda t, r: got.update({r["index"]: r}))
     assert sorted(got) == [0, 1, 2]
     assert all(not r["ok"] and r["reason"].startswith("KeyError") for r in got.values())
+
+
+def test_the_uncertainty_command_is_registered_and_checks_its_flags(tmp_path, capsys):
+    from paci_mujoco.cli import main
+
+    assert main(["uncertainty", "--members", "0", "--out", str(tmp_path / "u")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--members" in err[0]
+    assert main(["uncertainty", "--jobs", "0", "--out", str(tmp_path / "u")]) == 2
+    assert not (tmp_path / "u").exists()
