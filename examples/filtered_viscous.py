@@ -1,6 +1,6 @@
-"""A plug-in virtual-force law: Eq. (3)'s xi_dot / xi through a low-pass, optionally repelling only.
+"""A plug-in virtual-force law: Eq. (1)'s xi_dot / xi through a low-pass, optionally repelling only.
 
-Eq. (3) of the paper is ``f_p = G_p xi_dot / xi``, the backward difference of successive
+Eq. (1) of the paper is ``f_p = G_p xi_dot / xi``, the backward difference of successive
 filtered samples. This law passes ``xi_dot / xi`` through a first-order low-pass of time
 constant ``tau_s`` (a second line of defence against sensor noise, at the price of lag). With
 ``repel_only = true`` it keeps only the part that pushes the plant away from the object, so a
@@ -26,7 +26,7 @@ class FilteredViscous:
     ----------
     gain_N_s
         G, N s; left out, it is the scenario's ``controller.gp`` (``gp_N_s``), so that
-        ``--set controller.gp=...``, sweeps and ``paci-mujoco tune`` act on it as on Eq. (3).
+        ``--set controller.gp=...``, sweeps and ``paci-mujoco tune`` act on it as on Eq. (1).
     tau_s
         Time constant of the first-order low-pass on xi_dot / xi, s (0: none).
     repel_only
@@ -60,7 +60,7 @@ class FilteredViscous:
         if prev is None:
             return 0.0
         ratio = math.log(xi / prev) / self.dt  # as the built-in law (its `derivative="log"`)
-        if self.alpha == 1.0:  # no filter: exactly Eq. (3)'s ratio
+        if self.alpha == 1.0:  # no filter: exactly Eq. (1)'s ratio
             self.xi_dot_over_xi_1_s = ratio
         else:
             self.xi_dot_over_xi_1_s += self.alpha * (ratio - self.xi_dot_over_xi_1_s)

@@ -17,11 +17,11 @@
 The episode is one trial of the scenario (default: Table III, White, G_p = 0.8); one step is
 one 1 kHz control tick. The scenario's controller runs as in ``run``, except that the force fed
 to its admittance part(s) (every part whose force source is the virtual force) is the action
-instead of the paper's f_p = G_p xi_dot / xi (Eq. (3)).
+instead of the paper's f_p = G_p xi_dot / xi (Eq. (1)).
 
 Observation (``Box``, float64, in the controller's frame, where the obstacle is on the +x
 side): ``[xi_V, xi_dot_over_xi_1_s, x_m, v_m_s, f_c_N]``: the filtered proximity output (V),
-its ratio xi_dot / xi as Eq. (3) computes it (1/s), the plant's position (m) and velocity (m/s),
+its ratio xi_dot / xi as Eq. (1) computes it (1/s), the plant's position (m) and velocity (m/s),
 and the contact force on the plant (N; negative while the obstacle pushes).
 
 Action (``Box`` of shape (1,), float64, in N): the force on the admittance part along +x,

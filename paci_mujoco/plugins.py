@@ -8,7 +8,7 @@ A scenario selects a plug-in controller with::
     kp_N_m = 400.0              # every other key is a keyword argument of PDHold
     kd_N_s_m = 30.0
 
-and a plug-in virtual-force law (in place of the viscous f_p = G_p xi_dot / xi of Eq. (3)),
+and a plug-in virtual-force law (in place of the viscous f_p = G_p xi_dot / xi of Eq. (1)),
 with any controller, with::
 
     [controller]

@@ -110,7 +110,7 @@ class SensorSpec:
     saturation_N: float | None = field(None, "symmetric limit on f_p (Sec. VI-C); left out: none",
                                        gt=0, le=1000)
     fp_derivative: typing.Literal["log", "ratio"] = field(
-        "log", "the form of xi_dot / xi in Eq. (fp): log, ln(xi_k / xi_k-1) / dt (loses no "
+        "log", "the form of xi_dot / xi in Eq. (1): log, ln(xi_k / xi_k-1) / dt (loses no "
         "impulse to noise), or ratio, (xi_k - xi_k-1) / (dt xi_k), the form used before")
 
 

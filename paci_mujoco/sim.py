@@ -98,7 +98,7 @@ def scenario_folder(sc: Scenario) -> Path | None:
 
 
 def build_virtual_force_from_spec(sc: Scenario, dt_s: float | None = None):
-    """The scenario's virtual-force law: Eq. (3)'s viscous force, or the plug-in of
+    """The scenario's virtual-force law: Eq. (1)'s viscous force, or the plug-in of
     `controller.virtual_force` (see paci_mujoco.plugins)."""
     dt_s = 1.0 / sc.control_rate_hz if dt_s is None else dt_s
     spec = sc.controller.get("virtual_force")

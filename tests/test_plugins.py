@@ -69,7 +69,7 @@ def test_pd_hold_example_holds_the_plant_and_takes_the_unreduced_impact():
 
 
 def test_filtered_viscous_example_without_filter_is_eq3_exactly():
-    """With tau_s = 0 and both signs kept the plug-in law is Eq. (3): the run must equal the
+    """With tau_s = 0 and both signs kept the plug-in law is Eq. (1): the run must equal the
     built-in PACIC of the same file (the built-in ViscousVirtualForce is the reference)."""
     path = EXAMPLES / "filtered_viscous.toml"
     plug = pm.load_scenario(path, {"controller.virtual_force.tau_s": 0.0})

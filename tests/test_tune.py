@@ -67,7 +67,7 @@ def test_the_tuned_gp_is_the_best_feasible_point_on_the_limit(tuned):
     assert best.objective_N == min(e.objective_N for e in feasible)
     assert best.max_displacement_m <= 0.05
     # refined between the grid points 0.0 (feasible) and 0.3 (over the limit, since the log
-    # difference of Eq. (fp) keeps the whole impulse), near the limit
+    # difference of Eq. (1) keeps the whole impulse), near the limit
     assert 0.2 <= best.gp < 0.3 and best.max_displacement_m > 0.048
     assert any(e.stage == "refine" for e in res.evaluations)
     assert all(e.max_displacement_m > 0.05 for e in res.evaluations if e.gp > best.gp + 0.02

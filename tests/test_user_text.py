@@ -19,7 +19,8 @@ import pytest
 from paci_mujoco.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
-LABEL = re.compile(r"\b(?:eq|fig|table|tab|sec):[A-Za-z][A-Za-z0-9_]*")
+LABEL = re.compile(r"\b(?:eq|fig|table|tab|sec):[A-Za-z][A-Za-z0-9_]*"
+                   r"|\bEq\. \([a-z_]{2,}\)")  # a label in number's clothing: "Eq. (fp)"
 MISSING_FILES = re.compile(r"DESIGN\.md|STYLE\.md|\.\./shared|/work/shared")
 MATPLOTLIB_COLOURS = re.compile(r"\btab:(?:blue|orange|green|red|purple|brown|pink|gray|grey|"
                                 r"olive|cyan)\b")
