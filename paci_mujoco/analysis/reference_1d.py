@@ -34,7 +34,7 @@ class Reference1D:
     contact_stiffness_N_m: float
     contact_damping_N_s_m: float
     obstacle_friction_N: float = 1.0
-    n: float = 4.34  # eq:xi fitted to the ray-cast head (`paci-mujoco characterize`)
+    n: float = 4.34  # eq:xi fitted to the ray-cast head at the 8.42 mm standoff (today: 4.30)
     d_o_m: float = 0.029
     white_contact_V: float = 2.0
     gp_N_s: float = 0.8
