@@ -27,4 +27,15 @@ def test_readme_python_block_runs(i, tmp_path, monkeypatch, capsys):
         assert pm.read_mcap(tmp_path / "pd_hold.mcap").meta["complete"]
         assert (tmp_path / "pd_hold.rrd").stat().st_size > 0
     if "info['peak_force_N']" in BLOCKS[i]:
-        assert "peak 3.881 N" in out  # the README's claim, equal to `run`'s peak for seed 100
+        # The env's peak must be what `paci-mujoco run table3_position_mode --seed 100 --trials 1`
+        # gives: computed here by the CLI itself, not copied from an earlier output.
+        import json
+        import subprocess
+        import sys
+
+        p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli", "run",
+                            "table3_position_mode", "--seed", "100", "--trials", "1", "--json"],
+                           capture_output=True, text=True, check=True)
+        peak = json.loads(p.stdout)["trials"][0]["peak_force_N"]
+        assert f"peak {peak:.3f} N" in out
+        assert f"`run`: {peak:.3f} N" in BLOCKS[i]  # the README's comment states the same peak

@@ -221,7 +221,17 @@ def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path,
     assert read_mcap(tmp_path / "run_trial1.incomplete.mcap").meta["complete"] is False
 
 
-@pytest.mark.parametrize("display", ["", ":99"])
+def _unused_display() -> str:
+    """A display number with no X server socket here (":99" is xvfb-run's default)."""
+    from pathlib import Path
+
+    n = 87
+    while Path(f"/tmp/.X11-unix/X{n}").exists() or Path(f"/tmp/.X{n}-lock").exists():
+        n += 1
+    return f":{n}"
+
+
+@pytest.mark.parametrize("display", ["", _unused_display()])
 def test_viewer_without_a_reachable_display_says_so_and_goes_on(display):
     import os
 
