@@ -28,7 +28,6 @@ import contextlib
 import json
 import os
 import struct
-import tempfile
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -70,8 +69,6 @@ TOPIC_SCENE = "/rig/scene"
 TOPIC_RAY_SCENE = "/sensor/rays/scene"
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-_UMASK = os.umask(0o022)  # read once, at import, while nothing else runs
-os.umask(_UMASK)
 _WORLD = "world"
 # Joint name -> (position, velocity, effort) meas channels.
 _JOINTS = {
@@ -427,31 +424,16 @@ def write_mcap(
 
     `attachments` maps file names (e.g. "scene.xml", "situation_c.toml") to their bytes.
     """
+    from paci_mujoco.outputs import atomic_write
+
     path = Path(path)
     folder = path.parent
     if not folder.is_dir():
         raise UserError(f"cannot write {path}: folder {folder} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    tmp = Path(tmp_name)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would outlive the rename
-        with os.fdopen(fd, "w+b") as f:
-            _write(f, result, dict(attachments or {}))
-            f.flush()
-            seal_data_crc(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-    with contextlib.suppress(OSError):  # make the rename itself durable where folders sync
-        dir_fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+    with atomic_write(path, "w+b") as f:  # read back too: the data-section CRC is sealed in
+        _write(f, result, dict(attachments or {}))
+        f.flush()
+        seal_data_crc(f)
     return path
 
 
