@@ -344,11 +344,10 @@ def _events(streams: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return ns[order], sid[order], idx[order]
 
 
-def _write(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
-    """The whole file, encoded in bulk (`mcap_bulk`): the bytes of `_write_reference`."""
-    from paci_mujoco.record.mcap_bulk import encode_result, write_mcap_bulk
-
-    _lengths_agree(result.meas, "meas")
+def _checked_channels(result: SimResult) -> tuple[int, list[str], list[str]]:
+    """Check the result's channels (equal lengths, valid mode codes); return the number of
+    measurement rows and the measurement and control channels beyond the standard ones."""
+    n_meas = _lengths_agree(result.meas, "meas")
     _lengths_agree(result.ctrl, "ctrl")
     _check_codes(result.ctrl)
     std_ctrl = set(CTRL_CHANNELS) | {
@@ -356,6 +355,14 @@ def _write(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
     }
     meas_extra = [k for k in result.meas if k not in MEAS_CHANNELS]
     ctrl_extra = [k for k in result.ctrl if k not in std_ctrl]
+    return n_meas, meas_extra, ctrl_extra
+
+
+def _write(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
+    """The whole file, encoded in bulk (`mcap_bulk`): the bytes of `_write_reference`."""
+    from paci_mujoco.record.mcap_bulk import encode_result, write_mcap_bulk
+
+    _, meas_extra, ctrl_extra = _checked_channels(result)
     if result.rays is not None:
         missing = [k for k in _RAY_KEYS if k not in result.rays]
         if missing:
@@ -373,14 +380,7 @@ def _write(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
 def _write_reference(f: Any, result: SimResult, attachments: dict[str, bytes]) -> None:
     """The file written message by message through `mcap_protobuf`'s Writer: the plain form
     the bulk encoder is tested against, byte for byte."""
-    n_meas = _lengths_agree(result.meas, "meas")
-    _lengths_agree(result.ctrl, "ctrl")
-    _check_codes(result.ctrl)
-    std_ctrl = set(CTRL_CHANNELS) | {
-        f"part{p}_{f}" for p in range(_n_parts(result.ctrl)) for f in _PART_FIELDS
-    }
-    meas_extra = [k for k in result.meas if k not in MEAS_CHANNELS]
-    ctrl_extra = [k for k in result.ctrl if k not in std_ctrl]
+    n_meas, meas_extra, ctrl_extra = _checked_channels(result)
     meas_ns = _ns(result.meas["t_s"], "meas['t_s']")
     ctrl_ns = _ns(result.ctrl["t_s"], "ctrl['t_s']")
     tf_index = np.arange(0, n_meas, TRANSFORMS_DIVISOR)
