@@ -270,7 +270,7 @@ def cmd_reproduce(a) -> int:
     from tqdm import tqdm
 
     from paci_mujoco.experiments import paper_rows, run_rows, summarize, write_report
-    from paci_mujoco.figures import TRACE_ROWS
+    from paci_mujoco.figures import TRACE_ROWS, FigureProcess
     from paci_mujoco.outputs import ReplacedFolder, check_output_dir
 
     if a.jobs < 1:
@@ -281,7 +281,9 @@ def cmd_reproduce(a) -> int:
     t0 = time.perf_counter()
     # Everything is written into a new folder beside `out`, which replaces `out` only once
     # the report is whole: an interrupted or failed run leaves the previous report as it was.
-    with ReplacedFolder(out) as stage:
+    # The figures are drawn in a second process that starts now (matplotlib's import and the
+    # two figures that need no trial overlap the trials).
+    with ReplacedFolder(out) as stage, FigureProcess(stage) as figs:
         rec_dir = None
         if not a.quick:
             rec_dir = stage / "recordings"
@@ -294,7 +296,8 @@ def cmd_reproduce(a) -> int:
         summary = summarize(rows, outcomes)
         summary["wall_s"] = wall
         summary["jobs"] = a.jobs
-        write_report(stage, summary, outcomes, wall)
+        write_report(stage, summary, outcomes, wall,
+                     draw=lambda s: figs.finish(s, outcomes))
     print(f"wrote {out / 'report.md'}, {out / 'results.json'} ({wall:.1f} s, {a.jobs} jobs)")
     return 0
 

@@ -148,12 +148,16 @@ def run_rows(rows: list[Row], *, trials: int, jobs: int = 1, keep_traces: set[st
 def summarize(rows: list[Row], outcomes: dict) -> dict:
     table = []
     for r in rows:
-        peaks = [o.peak_force_N for o in sorted(outcomes[r.id], key=lambda o: o.trial)]
-        mean = float(statistics.fmean(peaks))
-        sd = float(statistics.stdev(peaks)) if len(peaks) > 1 else 0.0
+        peaks = [o.peak_force_N if o.contact else None
+                 for o in sorted(outcomes[r.id], key=lambda o: o.trial)]
+        # Mean and SD over the trials with contact; a row without any has neither (null).
+        hit = [v for v in peaks if v is not None]
+        mean = float(statistics.fmean(hit)) if hit else None
+        sd = (float(statistics.stdev(hit)) if len(hit) > 1 else 0.0) if hit else None
         entry = {"id": r.id, "paper_N": r.paper_N, "sim_mean_N": mean, "sim_sd_N": sd,
                  "sim_trials_N": peaks, "role": r.role,
-                 "deviation_pct": None if r.paper_N is None else 100 * (mean / r.paper_N - 1),
+                 "deviation_pct": (None if r.paper_N is None or mean is None
+                                   else 100 * (mean / r.paper_N - 1)),
                  "second_peak": [o.second_peak for o in outcomes[r.id]],
                  "contact": [o.contact for o in outcomes[r.id]],
                  "rail_stop": [o.rail_stop for o in sorted(outcomes[r.id],
@@ -167,7 +171,7 @@ def summarize(rows: list[Row], outcomes: dict) -> dict:
     if base:
         for c in COLOR_NAMES:
             e = by_id.get(f"table3/{c}")
-            if e:
+            if e and e["sim_mean_N"] is not None:
                 effects[c] = reduction_effect_pct(base, e["sim_mean_N"])
     ratio = {}
     white_eff = effects.get("white")
@@ -206,7 +210,13 @@ def _wall_ratio(summary: dict, wall_s: float) -> str:
     return f"{wall_s / sim:.3f} s of wall time per simulated second"
 
 
-def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) -> None:
+def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float,
+                 draw: Callable[[dict], list[Path]] | None = None) -> None:
+    """Write results.json, the figures and report.md into `out_dir`.
+
+    `draw(summary)` makes the figures and returns their paths (``FigureProcess.finish`` draws
+    them in a second process); by default they are drawn here with ``figures.make_figures``.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     ratios = reflectance_ratios_sim()
     for c, v in ratios.items():
@@ -214,9 +224,12 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
     tmp = out_dir / "results.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2))
     os.replace(tmp, out_dir / "results.json")
-    from paci_mujoco.figures import make_figures
+    if draw is None:
+        from paci_mujoco.figures import make_figures
 
-    figs = make_figures(out_dir, summary, outcomes)
+        figs = make_figures(out_dir, summary, outcomes)
+    else:
+        figs = draw(summary)
     lines = [f"# paci-mujoco reproduction (version {summary['package_version']})", "",
              f"Simulated: {summary.get('simulated_s', 0.0):.1f} s of rig time over all "
              f"trials, in {wall_s:.1f} s wall time ({_wall_ratio(summary, wall_s)}). "
@@ -232,13 +245,15 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
     for e in summary["rows"]:
         paper = "-" if e["paper_N"] is None else f"{e['paper_N']:.2f}"
         dev = "-" if e["deviation_pct"] is None else f"{e['deviation_pct']:+.1f} %"
-        trials = ", ".join(f"{v:.2f}" for v in e["sim_trials_N"])
+        trials = ", ".join("no contact" if v is None else f"{v:.2f}" for v in e["sim_trials_N"])
+        mean_sd = ("- | -" if e["sim_mean_N"] is None
+                   else f"{e['sim_mean_N']:.2f} | {e['sim_sd_N']:.3f}")
         flag = "" if all(e["contact"]) else " (no contact in some trials)"
         if any(e.get("rail_stop", [])):
             flag += (f" (RAIL STOP struck in {sum(e['rail_stop'])} of {len(e['rail_stop'])} "
                      "trials)")
-        lines.append(f"| {e['id']}{flag} | {e['role']} | {paper} | {e['sim_mean_N']:.2f} | "
-                     f"{e['sim_sd_N']:.3f} | {trials} | {dev} |")
+        lines.append(f"| {e['id']}{flag} | {e['role']} | {paper} | {mean_sd} | {trials} | "
+                     f"{dev} |")
     lines += ["", "## Impact reduction effect (Table III), % = 100 (none - case) / none", "",
               "| colour | reflectance ratio paper | sim | effect paper (%) | effect sim (%) |",
               "|---|---:|---:|---:|---:|"]
@@ -253,20 +268,21 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float) ->
         for c in COLOR_NAMES)]
     by_id = {e["id"]: e for e in summary["rows"]}
 
-    def eff(base: str, case: str) -> float:
-        return reduction_effect_pct(by_id[base]["sim_mean_N"], by_id[case]["sim_mean_N"])
+    def eff(base: str, case: str) -> str:
+        a, b = by_id[base]["sim_mean_N"], by_id[case]["sim_mean_N"]
+        return "-" if a is None or b is None else f"{reduction_effect_pct(a, b):.1f}"
 
     lines += ["", "## Impact reduction effects of Table IV and Fig. 9", "",
               "| case | against | paper (%) | sim (%) |", "|---|---|---:|---:|",
               f"| table4/contact/-0.3 | table3/none | 17.9 | "
-              f"{eff('table3/none', 'table4/contact/-0.3'):.1f} |",
+              f"{eff('table3/none', 'table4/contact/-0.3')} |",
               f"| table4/combined/-0.3 | table3/none | 76.8 | "
-              f"{eff('table3/none', 'table4/combined/-0.3'):.1f} |",
+              f"{eff('table3/none', 'table4/combined/-0.3')} |",
               f"| table4/combined/-0.3 | G_p = 0 | 71.7 | "
-              f"{eff('table4/contact/-0.3', 'table4/combined/-0.3'):.1f} |",
+              f"{eff('table4/contact/-0.3', 'table4/combined/-0.3')} |",
               f"| table4/combined/-0.4 | G_p = 0 | 74.1 | "
-              f"{eff('table4/contact/-0.4', 'table4/combined/-0.4'):.1f} |",
-              f"| fig9/combined | G_p = 0 | 84.7 | {eff('fig9/contact', 'fig9/combined'):.1f} |"]
+              f"{eff('table4/contact/-0.4', 'table4/combined/-0.4')} |",
+              f"| fig9/combined | G_p = 0 | 84.7 | {eff('fig9/contact', 'fig9/combined')} |"]
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     tmp = out_dir / "report.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")

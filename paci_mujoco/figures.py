@@ -1,30 +1,72 @@
-"""Figures of the reproduction, as PNG (matplotlib, Agg)."""
+"""Figures of the reproduction, as PNG (matplotlib, Agg).
+
+Two groups: the figures drawn from the trials (Fig. 8, Fig. 9, the reflectance scatter and the
+Fig. 6 behaviour) and two that need no trial (the f_tra analysis of Fig. 3 and the emulated
+photoreflector's characterisation). :class:`FigureProcess` draws both in a second process while
+the trials run: the static ones at once, the others when the traces arrive. matplotlib is
+imported only where a figure is drawn.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import signal
+import traceback
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from paci_mujoco.materials import COLOR_NAMES, PAPER_REFLECTANCE_RATIO
 
-from paci_mujoco.materials import COLOR_NAMES, PAPER_REFLECTANCE_RATIO  # noqa: E402
+__all__ = ["TRACE_ROWS", "FigureProcess", "make_figures", "static_figures", "traces_of",
+           "trial_figures"]
 
 TRACE_ROWS = ("fig9/contact", "fig9/combined", "table3/none", "table3/white", "table3/gray3")
 
 
-def _trace(outcomes: dict, row: str) -> dict | None:
-    for o in outcomes.get(row, []):
-        if o.traces:
-            return o.traces
-    return None
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def traces_of(outcomes: dict) -> dict:
+    """The first trial's traces of each row in :data:`TRACE_ROWS` that has them."""
+    out = {}
+    for row in TRACE_ROWS:
+        for o in outcomes.get(row, []):
+            if o.traces:
+                out[row] = o.traces
+                break
+    return out
 
 
 def make_figures(out_dir: Path, summary: dict, outcomes: dict) -> list[Path]:
+    """Every figure of the report, drawn in this process; returns the paths written."""
+    return trial_figures(out_dir, summary, traces_of(outcomes)) + static_figures(out_dir)
+
+
+def static_figures(out_dir: Path) -> list[Path]:
+    """The figures that need no trial: f_tra (Fig. 3) and the photoreflector's characterisation."""
+    from paci_mujoco.analysis.plots_transition import plot_ftra
+    from paci_mujoco.sensors.characterize import characterize
+
+    out_dir = Path(out_dir)
+    paths = [plot_ftra(out_dir / "ftra_transition.png")]
+    characterize(out_dir / "photoreflector_characterization.png")
+    paths.append(out_dir / "photoreflector_characterization.png")
+    return paths
+
+
+def trial_figures(out_dir: Path, summary: dict, traces: dict) -> list[Path]:
+    """The figures drawn from the trials' traces (``traces_of``) and the summary."""
+    plt = _pyplot()
+    out_dir = Path(out_dir)
     paths = []
-    a, b = _trace(outcomes, "fig9/contact"), _trace(outcomes, "fig9/combined")
+    a, b = traces.get("fig9/contact"), traces.get("fig9/combined")
     if a and b:
         fig, ax = plt.subplots(figsize=(6, 3.5))
         ax.plot(a["ctrl_t_s"], np.array(a["x_d_m"]) * 1e3, "k:", label="desired x_d (no obstacle)")
@@ -70,7 +112,7 @@ def make_figures(out_dir: Path, summary: dict, outcomes: dict) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6, 3.5))
     drew = False
     for row in ("table3/white", "table3/gray3"):
-        tr = _trace(outcomes, row)
+        tr = traces.get(row)
         if tr:
             drew = True
             ax.plot(tr["t_s"], np.array(tr["plant_x_m"]) * 1e3, label=f"plant ({row})")
@@ -84,10 +126,76 @@ def make_figures(out_dir: Path, summary: dict, outcomes: dict) -> list[Path]:
         paths.append(out_dir / "snap_onlyadm_positions.png")
         fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
-    from paci_mujoco.analysis.plots_transition import plot_ftra
-    from paci_mujoco.sensors.characterize import characterize
-
-    paths.append(plot_ftra(out_dir / "ftra_transition.png"))
-    characterize(out_dir / "photoreflector_characterization.png")
-    paths.append(out_dir / "photoreflector_characterization.png")
     return paths
+
+
+class FigureProcess:
+    """Draws the report's figures in a second process, overlapping the trials.
+
+    Started (``with FigureProcess(out_dir) as figs:``) before the trials: the child imports
+    matplotlib and draws :func:`static_figures` at once. ``figs.finish(summary, outcomes)`` sends
+    the traces, waits for :func:`trial_figures` and returns every path, in the order of
+    :func:`make_figures`. An error in the child is raised here; leaving the block early (an
+    error, Ctrl-C) terminates the child. The child is spawned, not forked, and the parent
+    keeps no helper thread, so trial workers forked later start from a clean process.
+    """
+
+    def __init__(self, out_dir: Path) -> None:
+        self.out_dir = Path(out_dir)
+        self._proc = None
+        self._conn = None
+
+    def __enter__(self) -> FigureProcess:
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_figure_server, args=(child, str(self.out_dir)),
+                                 name="paci-mujoco-figures", daemon=True)
+        self._proc.start()
+        child.close()
+        return self
+
+    def finish(self, summary: dict, outcomes: dict) -> list[Path]:
+        self._conn.send((summary, traces_of(outcomes)))
+        try:
+            status, value = self._conn.recv()
+        except EOFError:
+            raise RuntimeError(f"the figure process ended with exit code "
+                               f"{self._proc.exitcode} before writing the figures") from None
+        if status != "ok":
+            raise RuntimeError(f"drawing the figures failed in the figure process:\n{value}")
+        return [Path(v) for v in value]
+
+    def __exit__(self, *exc) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        if self._proc is not None:
+            if exc[0] is not None and self._proc.is_alive():
+                self._proc.terminate()
+            self._proc.join(timeout=30)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join()
+
+
+def _figure_server(conn, out_dir: str) -> None:
+    """The child of :class:`FigureProcess`: the static figures now, the others on request."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends us
+    from paci_mujoco.threads import single_threaded_blas
+
+    single_threaded_blas()
+    try:
+        static, error = static_figures(Path(out_dir)), None
+    except Exception:
+        static, error = [], traceback.format_exc()
+    try:
+        summary, traces = conn.recv()
+    except EOFError:
+        return  # the parent gave up (an error or an interrupt): nothing more to draw
+    if error is None:
+        try:
+            paths = trial_figures(Path(out_dir), summary, traces) + static
+            conn.send(("ok", [str(p) for p in paths]))
+            return
+        except Exception:
+            error = traceback.format_exc()
+    conn.send(("error", error))

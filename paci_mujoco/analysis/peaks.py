@@ -8,9 +8,11 @@ The same peaks as ``scipy.signal.find_peaks(x, prominence=p)[0]``, by the same r
   nearest higher sample on each side (or the signal's end), over the whole signal (no window);
 - a peak is kept when ``p <= prominence``.
 
-Where scipy.signal is already imported (every process that simulates: the signal chain uses
-it), its C implementation is used, being faster; elsewhere (reading a log) the numpy form here
-saves the import. Signals with NaN go to scipy. `tests/test_peaks.py` holds the two to the same
+Where scipy.signal is already imported, its C implementation is used; elsewhere (every
+simulation and every log read: nothing else in a run needs scipy.signal) the numpy form here
+saves the import. Only peaks at least ``p`` above the signal's minimum can have a prominence of
+``p`` (a prominence is a height above some sample), so only those are measured: on a force
+trace that is a handful instead of every noise ripple. Signals with NaN go to scipy. `tests/test_peaks.py` holds the two to the same
 indices.
 """
 
@@ -66,4 +68,6 @@ def _find_peaks(x: np.ndarray, prominence: float, *, allow_scipy: bool) -> np.nd
     peaks = local_maxima(x)
     if peaks.size == 0:
         return peaks
+    # prominence <= x[peak] - min(x): the others cannot pass, and measuring them is O(n) each
+    peaks = peaks[prominence <= x[peaks] - x.min()]
     return peaks[prominence <= prominences(x, peaks)]

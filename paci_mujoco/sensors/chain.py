@@ -23,6 +23,8 @@ from typing import Protocol
 
 import numpy as np
 
+from paci_mujoco.sensors.butter import butter_lowpass_sos, sosfilt, sosfilt_zi
+
 __all__ = [
     "AdditiveNoise",
     "ButterworthLowPass",
@@ -218,17 +220,16 @@ def _design_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def _designed(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
-    """The design, once per process for each filter (callers get a copy)."""
-    import scipy.signal  # most of a second to import: only once a filter is built
+    """The design, once per process for each filter (callers get a copy).
 
-    return scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    Bit-identical to ``scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz,
+    output="sos")`` without importing scipy.signal (see :mod:`paci_mujoco.sensors.butter`)."""
+    return butter_lowpass_sos(order, cutoff_hz, fs_hz)
 
 
 @functools.lru_cache(maxsize=32)
 def _zi_unit(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
-    import scipy.signal
-
-    zi = scipy.signal.sosfilt_zi(_designed(order, cutoff_hz, fs_hz))
+    zi = sosfilt_zi(_designed(order, cutoff_hz, fs_hz))
     zi.setflags(write=False)
     return zi
 
@@ -251,12 +252,14 @@ class _LowPass:
         self.cutoff_hz = float(cutoff_hz)
         self.fs_hz = float(fs_hz)
         self.sos = _design_sos(order, cutoff_hz, fs_hz)
-        import scipy.signal
-
-        self._sosfilt = scipy.signal.sosfilt
         # steady state for a unit input
         self._zi_unit = _zi_unit(self.order, self.cutoff_hz, self.fs_hz)
         self._zi: np.ndarray | None = None  # shape (n_sections, 2); None until the first sample
+
+    @staticmethod
+    def _sosfilt(sos: np.ndarray, block: np.ndarray, zi: np.ndarray):
+        # scipy.signal's, bit for bit, without its import (blocks here are a few samples)
+        return sosfilt(sos, block, zi)
 
     def reset(self) -> None:
         """Forget the state; the next block's first sample sets the steady state again."""
@@ -288,8 +291,10 @@ class ReferenceButterworthLowPass(_LowPass):
     def process(self, block: np.ndarray) -> np.ndarray:
         if block.shape[0] == 0:
             return block.astype(float)
+        import scipy.signal  # the reference: scipy's own filter, whatever its import costs
+
         zi = self._start(block) if self._zi is None else self._zi
-        out, self._zi = self._sosfilt(self.sos, block, zi=zi)
+        out, self._zi = scipy.signal.sosfilt(self.sos, block, zi=zi)
         return out
 
 
