@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import tomllib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from paci_mujoco.drivers import DriverGains
@@ -94,6 +96,26 @@ def contact_damping_N_s_m(ratio: float, stiffness_N_m: float, obstacle_mass_kg: 
     return 2.0 * ratio * math.sqrt(stiffness_N_m * mu)
 
 
+@contextlib.contextmanager
+def trial_map(jobs: int = 1) -> Iterator[Callable]:
+    """A ``map`` for independent trials: the builtin in this process (``jobs`` = 1), else one
+    over ``jobs`` worker processes kept for the whole block (each compiles the model and loads
+    its tables once). Every trial is deterministic, so the results do not depend on ``jobs``."""
+    if jobs <= 1:
+        yield map
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    from paci_mujoco.threads import single_threaded_blas
+
+    with ProcessPoolExecutor(max_workers=jobs, initializer=single_threaded_blas) as ex:
+        yield ex.map
+
+
+def _peak_task(args: tuple) -> float:
+    return _peak_for(*args)
+
+
 def _peak_for(scenario_dir: Path, file: str, overrides: dict, rig: dict) -> float:
     from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.scenario import load_scenario
@@ -114,13 +136,15 @@ def mechanics_with_damping(params: dict, ratio: float, plant_mass_kg: float = 0.
 
 def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print,
                   damping_ratio: float = CONTACT_DAMPING_RATIO, overrides: dict | None = None,
-                  start: dict | None = None, diff_step: float = 0.02) -> dict:
+                  start: dict | None = None, diff_step: float = 0.02,
+                  trials_map: Callable = map) -> dict:
     """Least-squares fit of the free mechanical parameters to the G_p = 0 calibration peaks.
 
     Relative residuals (sim / paper - 1), parameters searched in log space within FIT_BOUNDS;
     the contact damping follows the fitted stiffness and mass at the fixed `damping_ratio`.
     `overrides` are further scenario keys held fixed (an ensemble member's priors); `start` a
-    start point (default: the packaged calibration).
+    start point (default: the packaged calibration). `trials_map` runs each evaluation's four
+    trials (``trial_map(jobs)`` gives one over worker processes).
     """
     import numpy as np
     from scipy.optimize import least_squares
@@ -140,9 +164,10 @@ def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print,
 
     def residuals(x):
         rig = rig_of(x)
-        res = []
-        for _, (file, ov, paper) in CALIBRATION_TARGETS_N.items():
-            res.append(_peak_for(scenario_dir, file, {**extra, **ov}, rig) / paper - 1.0)
+        targets = list(CALIBRATION_TARGETS_N.values())
+        peaks = trials_map(_peak_task, [(scenario_dir, file, {**extra, **ov}, rig)
+                                        for file, ov, _ in targets])
+        res = [peak / paper - 1.0 for peak, (_, _, paper) in zip(peaks, targets, strict=True)]
         log("  " + ", ".join(f"{n}={v:.4g}" for n, v in rig.items())
             + "  residuals % " + " ".join(f"{100 * r:+.2f}" for r in res))
         return np.array(res)
@@ -161,29 +186,35 @@ SENSOR_TARGET = ("table3/white", "table3_position_mode.toml", {"controller.gp": 
 STANDOFF_BOUNDS_M = (0.007, 0.014)
 
 
-def mean_peak_N(scenario_dir: Path, file: str, overrides: dict, trials: int) -> float:
-    import statistics
-
+def _trial_peak(args: tuple) -> float:
     from paci_mujoco.analysis.metrics import simulation_metrics
     from paci_mujoco.scenario import load_scenario
     from paci_mujoco.sim import Simulation
 
-    sc = load_scenario(scenario_dir / file, overrides)
-    peaks = []
-    for k in range(trials):
-        sim = Simulation(sc, trial=k)
-        peaks.append(simulation_metrics(sim, sim.run()).peak_force_N)
-    return statistics.fmean(peaks)
+    scenario_dir, file, overrides, trial = args
+    sim = Simulation(load_scenario(scenario_dir / file, overrides), trial=trial)
+    return simulation_metrics(sim, sim.run()).peak_force_N
+
+
+def mean_peak_N(scenario_dir: Path, file: str, overrides: dict, trials: int,
+                trials_map: Callable = map) -> float:
+    """The mean impact force over trials 0 .. trials - 1 (seeds as `run --trials`)."""
+    import statistics
+
+    return statistics.fmean(trials_map(_trial_peak, [(scenario_dir, file, overrides, k)
+                                                    for k in range(trials)]))
 
 
 def fit_sensor_placement(scenario_dir: Path, rig: dict, *, trials: int = 3,
-                         overrides: dict | None = None, log=print) -> dict:
+                         overrides: dict | None = None, log=print,
+                         trials_map: Callable = map) -> dict:
     """The plate's standoff (the head's placement, README [5]) that gives White's Table III
     impact force at G_p = 0.8: a bracketed root of (mean peak - 3.81 N) by scipy's brentq.
 
     The standoff sets how close to the RPR-220's focal peak the obstacle gets, hence the
     sensor's log-sensitivity in the last millimetres; the noise level stays an estimate.
     `overrides` are further scenario keys held fixed during the search (e.g. the residual).
+    `trials_map` runs each standoff's trials (see `trial_map`).
     Raises ValueError when no standoff in STANDOFF_BOUNDS_M brackets the target."""
     from scipy.optimize import brentq
 
@@ -192,7 +223,7 @@ def fit_sensor_placement(scenario_dir: Path, rig: dict, *, trials: int = 3,
 
     def err(standoff: float) -> float:
         peak = mean_peak_N(scenario_dir, file, {**base, "rig.sensor_standoff_m": standoff},
-                          trials)
+                           trials, trials_map)
         log(f"  sensor_standoff_m={standoff:.5f}  {row} mean peak {peak:.3f} N")
         return peak - paper
 

@@ -349,6 +349,7 @@ def cmd_calibrate(a) -> int:
         fit_sensor_placement,
         load_calibration,
         nir_reflectances,
+        trial_map,
         write_calibration,
     )
     from paci_mujoco.experiments import SCENARIO_DIR
@@ -362,9 +363,14 @@ def cmd_calibrate(a) -> int:
                         "--calibration FILE or scenario.calibration")
     if a.max_nfev < 1:
         raise UserError(f"--max-nfev must be >= 1, got {a.max_nfev}")
+    if a.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {a.jobs}")
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    fitted = fit_mechanics(SCENARIO_DIR, max_nfev=a.max_nfev, log=log)
-    placement = fit_sensor_placement(SCENARIO_DIR, fitted["rig"], log=log)
+    with trial_map(a.jobs) as trials_map:
+        fitted = fit_mechanics(SCENARIO_DIR, max_nfev=a.max_nfev, log=log,
+                               trials_map=trials_map)
+        placement = fit_sensor_placement(SCENARIO_DIR, fitted["rig"], log=log,
+                                         trials_map=trials_map)
     fitted["rig"].update(sensor_standoff_m=placement["sensor_standoff_m"])
     fitted["residuals_pct"].update(placement["residual_pct"])
     cal = load_calibration()
@@ -532,6 +538,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "it with run --calibration FILE or scenario.calibration")
     r.add_argument("--max-nfev", type=int, default=40, help="most function evaluations of the "
                    "least-squares fit (default 40)")
+    r.add_argument("--jobs", type=int, default=1, help="worker processes for the trials of "
+                   "each fit evaluation (default 1); the result does not depend on it")
     r.set_defaults(func=cmd_calibrate)
     r = sub.add_parser("characterize", help="fit Eq. (6) to the emulated sensor")
     r.add_argument("--out", help="PNG of output against distance for the eight colours")

@@ -40,7 +40,7 @@ TRAJECTORIES = ("constant", "minimum_jerk")
 MAX_RUN_BYTES = 2 * 1024**3  # the run's buffers (10 kHz rows, signal chain, control rows)
 MAX_RUN_BYTES_ENV = "PACI_MUJOCO_MAX_RUN_BYTES"  # raises (or lowers) MAX_RUN_BYTES
 MAX_STEPS_PER_TICK = 1000  # physics steps in one control period (the filter lifts one block)
-MAX_RAYS = 4_000  # rays per LED: the gap table casts 3 LEDs x n_rays at ~2000 gaps (~10 s at 4000)
+MAX_RAYS = 4_000  # rays per LED: the gap table casts 3 LEDs x n_rays at ~2000 gaps (~3 s at 4000)
 MAX_TRIALS = 10_000
 # The start must lie on the rail: within the slide joint's range, up to this much past its end
 # stop (MuJoCo's joint limit is a soft constraint; the paper's 100 mm start sits 0.4-1.4 mm past

@@ -36,6 +36,17 @@ def test_one_cast_per_gap_gives_the_table_of_two_casts_bit_for_bit():
     assert one.paint_unit[0] > 0 and one.other_unit.max() > 0  # both parts are seen
 
 
+@pytest.mark.parametrize("chunk_rays", [1, 7 * 3 * 60, 10**9])
+def test_the_table_is_the_same_whatever_the_block_of_gaps(monkeypatch, chunk_rays):
+    """One gap per block, blocks of 7 gaps (41 gaps: a short last block) and one block."""
+    rig = _rig(sensor_standoff_m=0.011)
+    monkeypatch.setattr(ph, "_TABLE_CHUNK_RAYS", chunk_rays)
+    one = ph._build_table(rig, SMALL)
+    two = ph.build_table_two_casts(rig, SMALL)
+    assert np.array_equal(one.paint_unit, two.paint_unit)
+    assert np.array_equal(one.other_unit, two.other_unit)
+
+
 def test_the_key_follows_the_geometry_and_the_rays_not_the_paint_or_the_masses():
     base = ph.table_key(_rig(), SMALL)
     assert ph.table_key(_rig("gray3"), SMALL) == base

@@ -257,23 +257,71 @@ def _store_table(key: str, table: GapTable) -> None:
                 os.unlink(tmp)
 
 
+# Rays gathered before the return model is evaluated over them (bounds the table's memory:
+# about 100 bytes per ray, so some 25 MB, whatever n_rays is).
+_TABLE_CHUNK_RAYS = 250_000
+
+
 def _build_table(rig: Rig, params: PhotoreflectorParams) -> GapTable:
     """Cast rays at every gap of the grid, once: each ray's return at unit reflectance, summed
-    over the rays that hit the paint and over those that hit anything else."""
+    over the rays that hit the paint and over those that hit anything else.
+
+    The same arithmetic as `_RayCaster.cast` at each gap (bit for bit; the tests compare it with
+    `build_table_two_casts`), with the hits of a block of gaps gathered first and the return
+    model evaluated once over the block instead of with a dozen numpy calls per gap and LED."""
     saved_q = rig.data.qpos.copy()
     caster = _RayCaster(params)
     gaps = _grid(params)
-    unit = np.ones(rig.model.ngeom)
+    n_el = len(rig.led_sites)
+    block = max(1, _TABLE_CHUNK_RAYS // (n_el * params.n_rays))
     out = np.zeros((2, gaps.size))
-    for k, g in enumerate(gaps):
-        rig.place(plant_x_m=0.0, gap_m=float(g))
-        hits = caster.cast(rig, unit)
-        paint = hits.geom == rig.hemisphere_geom
-        out[0, k] = np.where(paint, hits.power, 0.0).sum()
-        out[1, k] = np.where(paint, 0.0, hits.power).sum()
+    dirs_of: dict[bytes, np.ndarray] = {}  # an LED's orientation -> its rays' directions
+    for k0 in range(0, gaps.size, block):
+        out[:, k0:k0 + block] = _table_block(rig, params, caster, gaps[k0:k0 + block], dirs_of)
     rig.data.qpos[:] = saved_q
     mujoco.mj_forward(rig.model, rig.data)
     return GapTable(gaps, out[0], out[1])
+
+
+def _table_block(rig: Rig, params: PhotoreflectorParams, caster: _RayCaster, gaps: np.ndarray,
+                 dirs_of: dict) -> np.ndarray:
+    """Returned power at unit reflectance at each of `gaps`: [paint, rest] by gap."""
+    m, d = rig.model, rig.data
+    n_rays, n_el, n_gaps = params.n_rays, len(rig.led_sites), gaps.size
+    geom = np.empty((n_gaps, n_el, n_rays), np.int32)
+    dist = np.empty((n_gaps, n_el, n_rays))
+    normal = np.empty((n_gaps, n_el, n_rays * 3))
+    dirs = np.empty((n_gaps, n_el, n_rays * 3))
+    led_pos = np.empty((n_gaps, n_el, 3))
+    det_pos = np.empty((n_gaps, n_el, 3))
+    det_axis = np.empty((n_gaps, n_el, 3))
+    for k, g in enumerate(gaps):
+        rig.place(plant_x_m=0.0, gap_m=float(g))
+        for e, (led, det) in enumerate(zip(rig.led_sites, rig.det_sites, strict=True)):
+            led_pos[k, e] = d.site_xpos[led]
+            det_pos[k, e] = d.site_xpos[det]
+            det_axis[k, e] = d.site_xmat[det].reshape(3, 3)[:, 2]
+            pose = d.site_xmat[led].tobytes()
+            if pose not in dirs_of:
+                dirs_of[pose] = (caster.local_dirs @ d.site_xmat[led].reshape(3, 3).T).ravel()
+            dirs[k, e] = dirs_of[pose]
+            mujoco.mj_multiRay(m, d, led_pos[k, e], dirs[k, e], None, 0, rig.plant_body,
+                               geom[k, e], dist[k, e], normal[k, e], n_rays, 1.0)
+    k, e, r = np.nonzero(geom >= 0)
+    hit_dirs = dirs.reshape(n_gaps, n_el, n_rays, 3)[k, e, r]
+    to_det = det_pos[k, e] - (led_pos[k, e] + hit_dirs * dist[k, e, r][:, None])
+    dist_det = np.linalg.norm(to_det, axis=1)
+    u = to_det / dist_det[:, None]
+    hit_normals = normal.reshape(n_gaps, n_el, n_rays, 3)[k, e, r]
+    lambert = np.maximum(0.0, np.einsum("ij,ij->i", hit_normals, u))
+    accept = (np.maximum(0.0, -np.einsum("ij,ij->i", u, det_axis[k, e]))
+              ** params.detector_acceptance_exponent)
+    power = np.zeros((n_gaps, n_el * n_rays))
+    power.reshape(n_gaps, n_el, n_rays)[k, e, r] = (
+        caster.weight[r] * 1.0 * lambert * accept / (math.pi * dist_det**2))
+    paint = (geom == rig.hemisphere_geom).reshape(n_gaps, n_el * n_rays)
+    return np.stack([np.where(paint, power, 0.0).sum(axis=1),
+                     np.where(paint, 0.0, power).sum(axis=1)])
 
 
 def build_table_two_casts(rig: Rig, params: PhotoreflectorParams) -> GapTable:
