@@ -8,7 +8,7 @@ its CPU time (user + system of it and its workers, from `getrusage(RUSAGE_CHILDR
 (the ratios are taken within a round; the report gives their median, minimum and maximum). The
 other commands run once each per round. Outputs go to a temporary folder; the photoreflector
 table cache is whatever `PACI_MUJOCO_CACHE_DIR` (or the default) holds, except for `calibrate`,
-which is measured with a cold and then a warm cache of its own.
+which is measured with a cold and then a warm cache of its own, with `--jobs 1` and `--jobs 2`.
 """
 
 from __future__ import annotations
@@ -94,11 +94,14 @@ def main() -> int:
                 ["sweep", "scenarios/sweeps/gp_1000.toml", "--jobs", "2", "--out",
                  str(Path(tmp) / "gp1000.csv")], env)
         if "calibrate" in only:
-            cenv = dict(env, PACI_MUJOCO_CACHE_DIR=str(Path(tmp) / "cache"))
-            out["calibrate_cold_cache"] = timed(["calibrate", "--out",
-                                                 str(Path(tmp) / "c1.toml")], cenv)
-            out["calibrate_warm_cache"] = timed(["calibrate", "--out",
-                                                 str(Path(tmp) / "c2.toml")], cenv)
+            for jobs in ("1", "2"):  # each with a cache of its own, cold then warm
+                jenv = dict(env, PACI_MUJOCO_CACHE_DIR=str(Path(tmp) / f"cache{jobs}"))
+                out[f"calibrate_jobs{jobs}_cold_cache"] = timed(
+                    ["calibrate", "--jobs", jobs, "--out", str(Path(tmp) / f"c{jobs}a.toml")],
+                    jenv)
+                out[f"calibrate_jobs{jobs}_warm_cache"] = timed(
+                    ["calibrate", "--jobs", jobs, "--out", str(Path(tmp) / f"c{jobs}b.toml")],
+                    jenv)
     print(json.dumps(out, indent=None if a.json else 2))
     return 0
 
