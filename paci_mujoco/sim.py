@@ -654,9 +654,11 @@ class Simulation:
         }
         k = self._k
         ctrl = {name: self._ctrl_rows[:k, j].copy() for j, name in enumerate(self._ctrl_names)}
-        from paci_mujoco.analysis.metrics import contact_index
+        from paci_mujoco.analysis.metrics import contact_index, rail_stop_struck, robust_force
 
-        i0 = contact_index(meas["contact_force_N"], gap_m=meas["gap_m"])
+        # Contact as the metrics define it (the glitch-filtered force, the hemisphere on the
+        # plate), so the log's contact time is the one `inspect` and `run --json` report.
+        i0 = contact_index(robust_force(meas["contact_force_N"]), gap_m=meas["gap_m"])
         meta = {
             "scenario": self.sc.as_dict(),
             "seed": self.seed,
@@ -665,6 +667,8 @@ class Simulation:
             "complete": bool(self.complete if complete is None else complete),
             "facing": self.s,
             "contact_time_s": None if i0 is None else float(t[i0]),
+            "rail_stop": rail_stop_struck(self.rig.model, meas["plant_x_m"],
+                                          meas["obstacle_x_m"]),
             "start_gap_m": self.start_gap_m,
             "paint": dataclasses.asdict(self.paint),
             "scene": self._scene,
@@ -689,7 +693,3 @@ class Simulation:
             "dist_m": np.stack([h.dist for _, h in self._ray_log]),
             "intensity": np.stack([h.power for _, h in self._ray_log]),
         }
-
-
-def run_trial(sc: Scenario, trial: int = 0, **kwargs) -> SimResult:
-    return Simulation(sc, trial=trial, **kwargs).run()

@@ -57,7 +57,11 @@ def test_reduction_effect_against_a_baseline(logs):
 def test_format_for_humans(logs):
     _, path, _ = logs
     text = format_inspection(inspect_recording(path))
-    assert "impact force (first peak)" in text and f"{PEAK_FORCE_N:.3f} N" in text
+    rule = inspect_recording(path)["rule"]
+    words = {"first_peak": "the first peak after contact, as in Fig. 9",
+             "episode_max": "the largest of the first contact episode, as in Tables III, IV"}
+    assert f"impact force                {PEAK_FORCE_N:.3f} N ({words[rule]})" in text
+    assert "rail end stop               not recorded in this log" in text  # a hand-made log
     assert "obstacle.color = white" in text
     assert "complete" in text and "INCOMPLETE" not in text
 
@@ -74,3 +78,25 @@ def test_interrupted_run_says_so(tmp_path):
 def test_not_a_recording(tmp_path):
     with pytest.raises(UserError, match="no such file"):
         inspect_recording(tmp_path / "missing.mcap")
+
+
+def test_a_simulated_log_records_the_metrics_contact_time_and_the_rail_stop(tmp_path):
+    """The contact time in the log's metadata is the one the metrics find (glitch-filtered
+    force, hemisphere on the plate), and the rail-stop check travels with the log."""
+    from paci_mujoco.analysis.metrics import simulation_metrics
+    from paci_mujoco.experiments import SCENARIO_DIR
+    from paci_mujoco.scenario import load_scenario
+    from paci_mujoco.sim import Simulation
+
+    sims = {"none": {}, "stop": {"plant.start_x_m": -0.05}}  # a 145 mm retreat from -50 mm
+    for name, sets in sims.items():
+        sc = load_scenario(SCENARIO_DIR / "table3_position_mode.toml",
+                           {"controller.gp": 0.8, **sets})
+        sim = Simulation(sc)
+        result = sim.run()
+        met = simulation_metrics(sim, result)
+        d = inspect_recording(write_mcap(tmp_path / f"{name}.mcap", result))
+        assert d["recorded_contact_time_s"] == d["contact_time_s"] == met.contact_time_s
+        assert d["rail_stop"] is met.rail_stop is (name == "stop")
+        text = format_inspection(d)
+        assert ("STRUCK" in text) is (name == "stop")

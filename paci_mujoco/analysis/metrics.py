@@ -199,11 +199,14 @@ def trial_metrics(t_s: np.ndarray, force_N: np.ndarray, plant_x_m: np.ndarray,
 
 def result_metrics(result) -> TrialMetrics:
     """The metrics of a SimResult (or a recording read back) by the paper's rule for the
-    situation in its metadata."""
+    situation in its metadata; `rail_stop` as the simulation recorded it (None in a log
+    written before it was recorded)."""
     m = result.meas
     situation = (result.meta.get("scenario") or {}).get("situation")
-    return trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"], m.get("gap_m"),
-                         rule=paper_rule(situation))
+    met = trial_metrics(m["t_s"], m["contact_force_N"], m["plant_x_m"], m.get("gap_m"),
+                        rule=paper_rule(situation))
+    stop = result.meta.get("rail_stop")
+    return met if stop is None else dataclasses.replace(met, rail_stop=bool(stop))
 
 
 def rail_stop_struck(model, plant_x_m: np.ndarray, obstacle_x_m: np.ndarray,

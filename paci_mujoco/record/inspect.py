@@ -71,6 +71,11 @@ def _flatten(d: Any, prefix: str = "") -> list[tuple[str, Any]]:
     return items
 
 
+# The paper's impact-force rule for the recording's situation (metrics.paper_rule).
+_RULE_WORDS = {"episode_max": "the largest of the first contact episode, as in Tables III, IV",
+               "first_peak": "the first peak after contact, as in Fig. 9"}
+
+
 def format_inspection(d: dict[str, Any]) -> str:
     """`inspect_recording`'s dict as a few aligned lines for a terminal."""
 
@@ -89,8 +94,8 @@ def format_inspection(d: dict[str, Any]) -> str:
             f"{d['duration_s']:.4f} s, {d['n_samples']} samples"
             + (f" at {rate:.0f} Hz" if rate else ""),
         ),
-        row("impact force (first peak)", "none (no contact within the record)"
-            if d["peak_force_N"] is None else f"{d['peak_force_N']:.3f} N"),
+        row("impact force", "none (no contact within the record)" if d["peak_force_N"] is None
+            else f"{d['peak_force_N']:.3f} N ({_RULE_WORDS.get(d.get('rule'), d.get('rule'))})"),
         row("max force", f"{d['max_force_N']:.3f} N"),
         row(
             "contact at",
@@ -99,6 +104,8 @@ def format_inspection(d: dict[str, Any]) -> str:
         row("pre-contact displacement", "n/a" if d["precontact_displacement_m"] is None
             else f"{1e3 * d['precontact_displacement_m']:+.3f} mm"),
         row("second peak", "yes" if d["second_peak"] else "no"),
+        row("rail end stop", {True: "STRUCK by a table", False: "not struck",
+                              None: "not recorded in this log"}[d.get("rail_stop")]),
     ]
     base = d.get("baseline")
     if base is not None:
