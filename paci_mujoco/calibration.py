@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -49,16 +48,56 @@ def load_calibration(path: str | Path | None = None) -> Calibration:
     key = str(path)
     if key in _CACHE:
         return _CACHE[key]
+    from paci_mujoco.scenario import read_toml
+
     try:
-        raw = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
-        raise UserError(f"calibration file {path}: {e}") from None
+        raw = read_toml(path, "calibration file")
+    except UserError as e:  # say which kind of file it was meant to be
+        text = str(e)
+        raise UserError(text if "calibration file" in text else f"calibration file {text}") \
+            from None
+    _check_calibration(raw, path)
     cal = Calibration(rig=raw.get("rig", {}), driver=raw.get("driver", {}),
                       sensor=raw.get("sensor", {}),
                       nir_reflectance=raw.get("nir_reflectance", {}),
                       provenance=raw.get("provenance", {}), path=key)
     _CACHE[key] = cal
     return cal
+
+
+_CALIBRATION_TABLES = ("provenance", "rig", "driver", "sensor", "nir_reflectance")
+
+
+def _check_calibration(raw: dict, path: Path) -> None:
+    """One UserError line unless `raw` is a calibration file: known tables, a [rig] table,
+    and keys and values each section's declaration allows (the scenario's own rules)."""
+    from paci_mujoco.materials import COLOR_NAMES
+    from paci_mujoco.scenario import SensorSpec
+    from paci_mujoco.schema import build, did_you_mean
+
+    where = f"calibration file {path}"
+    for table in raw:
+        if table not in _CALIBRATION_TABLES:
+            raise UserError(f"{where}: unknown table [{table}]"
+                            f"{did_you_mean(table, _CALIBRATION_TABLES)}; a calibration file "
+                            f"holds [{'], ['.join(_CALIBRATION_TABLES)}]")
+    if not raw.get("rig"):
+        raise UserError(f"{where}: has no [rig] table, so it is not a calibration file "
+                        "(`paci-mujoco calibrate --out FILE` writes one)")
+    for table, cls in (("rig", RigParams), ("driver", DriverGains), ("sensor", SensorSpec)):
+        build(cls, raw.get(table, {}), where, table)
+    nir = raw.get("nir_reflectance", {})
+    if not isinstance(nir, dict):
+        raise UserError(f"{where}: [nir_reflectance] must be a table of keys, got {nir!r}")
+    for colour, value in nir.items():
+        if colour not in COLOR_NAMES:
+            raise UserError(f"{where}: unknown key 'nir_reflectance.{colour}'"
+                            f"{did_you_mean(colour, COLOR_NAMES)}; allowed: "
+                            f"{', '.join(COLOR_NAMES)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not 0.0 < value <= 1.0:
+            raise UserError(f"{where}: 'nir_reflectance.{colour}' must be a reflectance in "
+                            f"(0, 1], got {value!r}")
 
 
 def clear_cache() -> None:

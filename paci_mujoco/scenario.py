@@ -29,7 +29,7 @@ from paci_mujoco.drivers import DriverGains
 from paci_mujoco.errors import UserError, check_known
 from paci_mujoco.materials import COLOR_NAMES
 from paci_mujoco.rig import SCENE_XML, Rig, RigParams
-from paci_mujoco.schema import CONFIG, allowed_text, build, field, markdown_table
+from paci_mujoco.schema import CONFIG, allowed_text, build, did_you_mean, field, markdown_table
 from paci_mujoco.sensors.photoreflector import PhotoreflectorParams
 
 SITUATIONS = ("a", "b", "c", "d")
@@ -211,7 +211,8 @@ def apply_overrides(raw: dict, overrides: dict[str, Any], where: str) -> dict:
         parts = key.split(".")
         if len(parts) < 2 or parts[0] not in _SECTIONS or not all(parts):
             raise UserError(f"{where}: --set {key}: the key must be SECTION.NAME with SECTION one "
-                            f"of {', '.join(sorted(_SECTIONS))}")
+                            f"of {', '.join(sorted(_SECTIONS))}"
+                            f"{did_you_mean(parts[0], _SECTIONS)}")
         node = raw.setdefault(parts[0], {})
         for p in parts[1:-1]:
             if not isinstance(node, dict):
@@ -254,7 +255,15 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     such as "table3_position_mode"). Raises UserError naming file and key."""
     from paci_mujoco.paths import find_scenario
 
+    ref = str(path)
     path = find_scenario(path)
+    if not path.exists() and "/" not in ref and "\\" not in ref:
+        from paci_mujoco.paths import list_scenarios
+
+        names = list(list_scenarios())
+        name = ref[:-5] if ref.endswith(".toml") else ref
+        raise UserError(f"{ref}: no such scenario file, nor a shipped scenario of that name"
+                        f"{did_you_mean(name, names)}; `paci-mujoco scenarios` lists them")
     raw = read_toml(path)
     return scenario_from_dict(raw, where=str(path), overrides=overrides or {})
 
@@ -409,8 +418,9 @@ def validate(sc: Scenario, where: str) -> None:
                   f"{MAX_STEPS_PER_TICK} physics steps of {dt:g} s per control period)",
                   sc.control_rate_hz)
     if abs(ratio - round(ratio)) > 1e-6 * ratio:
-        raise bad("scenario.control_rate_hz", f"a rate whose period is a whole number of physics "
-                  f"steps of {dt:g} s (the period is {ratio:.6g} steps)", sc.control_rate_hz)
+        raise UserError(f"{where}: the control period must be a whole number of physics steps: "
+                        f"1 / 'scenario.control_rate_hz' = {period:g} s is {ratio:.6g} steps of "
+                        f"'rig.timestep_s' = {dt:g} s; change either key")
     if round(ratio) > MAX_STEPS_PER_TICK:
         raise bad("scenario.control_rate_hz", f">= {1 / (MAX_STEPS_PER_TICK * dt):g} Hz (at most "
                   f"{MAX_STEPS_PER_TICK} physics steps of {dt:g} s per control period)",

@@ -113,6 +113,14 @@ def allowed_text(cls, name: str) -> str:
     return text
 
 
+def did_you_mean(word: str, choices) -> str:
+    """" (did you mean 'x'?)" for the closest of `choices` to a mistyped `word`, else ""."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.75)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
 def build(cls, values: dict[str, Any], where: str, section: str, base: Any = None) -> Any:
     """`cls` from `base` (or its defaults) with `values`; one UserError line on the first bad
     key: "FILE: 'section.key' must be <allowed>, got <value>"."""
@@ -121,7 +129,8 @@ def build(cls, values: dict[str, Any], where: str, section: str, base: Any = Non
         raise UserError(f"{where}: [{section}] must be a table of keys, got {values!r}")
     for key in values:
         if key not in allowed:
-            raise UserError(f"{where}: unknown key '{section}.{key}'; allowed: "
+            raise UserError(f"{where}: unknown key '{section}.{key}'"
+                            f"{did_you_mean(key, allowed)}; allowed: "
                             f"{', '.join(sorted(allowed))}")
     start = dataclasses.asdict(base) if base is not None else {}
     try:

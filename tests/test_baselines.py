@@ -184,7 +184,7 @@ def test_baselines_from_config():
         ),
         (
             {"type": "guadarrama", "M_a": 0, "omega_a": 5, "zeta_a": 1},
-            "admittance part 0: M must be > 0, got 0.0",
+            "admittance part 0: M_a must be > 0, got 0.0",
         ),
         ({"type": "position", "M_a": 1}, "position: unknown key 'M_a'; allowed: dt_s, gp, type"),
         (

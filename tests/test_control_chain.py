@@ -357,7 +357,8 @@ def test_build_generalized_chain_with_admittance_final():
     [
         ({"type": "pid"}, "controller: unknown type 'pid'; allowed: chain, pacic"),
         ({"M_a": 1}, "controller: missing key 'type'"),
-        (dict(PACIC_CFG, Ma=1), "pacic: unknown key 'Ma'; allowed: D_a, D_i"),
+        (dict(PACIC_CFG, Ma=1),
+         r"pacic: unknown key 'Ma' \(did you mean 'M_a'\?\); allowed: D_a, D_i"),
         ({"type": "chain", "parts": []}, "chain: no final part"),
         (
             {
@@ -420,7 +421,7 @@ def test_build_generalized_chain_with_admittance_final():
         (dict(PACIC_CFG, m=0), "impedance part: m must be > 0, got 0.0"),
         (dict(PACIC_CFG, form="pid"), "impedance part: unknown form 'pid'"),
         (dict(PACIC_CFG, gp=-1), "controller: gp must be >= 0, got -1.0"),
-        (dict(PACIC_CFG, zeta_i="one"), "impedance part: zeta must be a number, got 'one'"),
+        (dict(PACIC_CFG, zeta_i="one"), "impedance part: zeta_i must be a number, got 'one'"),
         (
             {k: v for k, v in PACIC_CFG.items() if k != "zeta_a"},
             "admittance part 0: missing key 'zeta_a'",

@@ -54,10 +54,16 @@ BAD = [
     ({"scenario.duration_s": True}, "'scenario.duration_s' must be a number"),
     ({"sensor.n_rays": 400.0}, "'sensor.n_rays' must be an integer"),
     ({"rig.plant_mass_kg": True}, "'rig.plant_mass_kg' must be a number"),
-    ({"controller.M_a": True}, "M must be a number"),
-    ({"controller.M_a": "1"}, "M must be a number"),
+    ({"controller.M_a": True}, "M_a must be a number"),
+    ({"controller.M_a": "1"}, "M_a must be a number"),
     ({"controller.omega_a": float("nan")}, "'controller.omega_a' must be a finite number"),
     ({"obstacle.start_jitter_m": 0.2}, "'obstacle.start_jitter_m'"),
+    # the names the user wrote, and the closest one to a typo
+    ({"controller.omega_a": -5.0}, "omega_a must be >= 0, got -5.0"),
+    ({"controller.gpp": 1.0}, "unknown key 'gpp' (did you mean 'gp'?)"),
+    ({"obstacle.colour": "red"}, "unknown key 'obstacle.colour' (did you mean 'color'?)"),
+    ({"controler.gp": 1.0}, "(did you mean 'controller'?)"),
+    ({"rig.timestep_s": 3e-4}, "is 3.33333 steps of 'rig.timestep_s' = 0.0003 s; change either"),
 ]
 
 
@@ -110,6 +116,45 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], p.stderr
     assert "paci-mujoco: paci-mujoco" not in lines[0]
+
+
+CALIBRATION_FILES = {
+    "empty.toml": ("", "has no [rig] table, so it is not a calibration file"),
+    "scenario.toml": (PACIC.read_text(), "unknown table [scenario]; a calibration file holds"),
+    "typo.toml": ("[rig]\nobstacle_mas_kg = 0.3\n",
+                  "unknown key 'rig.obstacle_mas_kg' (did you mean 'obstacle_mass_kg'?)"),
+    "negative.toml": ("[rig]\nobstacle_mass_kg = -0.3\n",
+                      "'rig.obstacle_mass_kg' must be a number in [0.05, 100], got -0.3"),
+    "sensor.toml": ("[rig]\nobstacle_mass_kg = 0.3\n[sensor]\nresidual_V = -1\n",
+                    "'sensor.residual_V' must be"),
+    "nir.toml": ("[rig]\nobstacle_mass_kg = 0.3\n[nir_reflectance]\nwhite = 1.5\n",
+                 "'nir_reflectance.white' must be a reflectance in (0, 1], got 1.5"),
+    "paint.toml": ("[rig]\nobstacle_mass_kg = 0.3\n[nir_reflectance]\npink = 0.5\n",
+                   "unknown key 'nir_reflectance.pink'"),
+    "binary.toml": ("\x00\xff", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("name", CALIBRATION_FILES)
+def test_a_file_that_is_no_calibration_is_refused_naming_it(tmp_path, name):
+    """Before, an empty file or a scenario given as --calibration silently ran the model's
+    uncalibrated defaults (5.0 N instead of 3.88 N)."""
+    text, words = CALIBRATION_FILES[name]
+    (tmp_path / name).write_text(text)
+    p = _cli("run", "table3_position_mode", "--trials", "1", "--calibration", name, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("paci-mujoco: calibration file "), p.stderr
+    assert f"{tmp_path / name}: " in lines[0] and words in lines[0], lines[0]
+    assert p.stdout == ""
+
+
+def test_an_unknown_scenario_name_suggests_the_closest_and_the_list():
+    p = _cli("run", "table4_pacik")
+    assert p.returncode == 2
+    assert p.stderr.strip() == (
+        "paci-mujoco: table4_pacik: no such scenario file, nor a shipped scenario of that name "
+        "(did you mean 'table4_pacic'?); `paci-mujoco scenarios` lists them")
 
 
 def test_bare_command_prints_help_and_every_option_has_help():

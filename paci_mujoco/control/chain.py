@@ -364,8 +364,12 @@ def check_keys(part: str, cfg: Mapping[str, Any], allowed: Sequence[str]) -> Non
         raise ControllerError(f"{part}: expected a table (dict), got {cfg!r}")
     for key in cfg:
         if key not in allowed:
+            import difflib
+
+            close = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.75)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ControllerError(
-                f"{part}: unknown key {key!r}; allowed: {', '.join(sorted(allowed))}"
+                f"{part}: unknown key {key!r}{hint}; allowed: {', '.join(sorted(allowed))}"
             )
 
 
@@ -395,12 +399,15 @@ def mdk_from(
     has_dk = kD in cfg or kK in cfg
     if has_wz and has_dk:
         raise ControllerError(f"{part}: give either ({kw}, {kz}) or ({kD}, {kK}), not both")
+    # Checked under the names the user wrote (omega_a, not the part's own omega).
+    M = check_positive(part, kM, M)
     if has_wz:
-        w = _require(part, cfg, kw)
-        z = _require(part, cfg, kz)
+        w = check_nonnegative(part, kw, _require(part, cfg, kw))
+        z = check_nonnegative(part, kz, _require(part, cfg, kz))
         params = cls.from_omega_zeta(M, w, z, part=part)
     elif has_dk:
-        params = cls(M=M, D=_require(part, cfg, kD), K=_require(part, cfg, kK))
+        params = cls(M=M, D=check_nonnegative(part, kD, _require(part, cfg, kD)),
+                     K=check_nonnegative(part, kK, _require(part, cfg, kK)))
     else:
         raise ControllerError(f"{part}: missing ({kw}, {kz}) or ({kD}, {kK})")
     params.validate(part)
