@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import statistics
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -17,6 +16,7 @@ import numpy as np
 from paci_mujoco import __version__
 from paci_mujoco.analysis.metrics import reduction_effect_pct, simulation_metrics
 from paci_mujoco.materials import COLOR_NAMES, PAPER_REFLECTANCE_RATIO
+from paci_mujoco.outputs import atomic_write
 from paci_mujoco.paths import SCENARIO_DIR
 
 # Table III (table:comparison_color): mean impact force, N, and per-trial values.
@@ -221,9 +221,8 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float,
     ratios = reflectance_ratios_sim()
     for c, v in ratios.items():
         summary["reflectance_ratio"][c]["sim"] = v
-    tmp = out_dir / "results.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, out_dir / "results.json")
+    with atomic_write(out_dir / "results.json", "w") as f:
+        f.write(json.dumps(summary, indent=2))
     if draw is None:
         from paci_mujoco.figures import make_figures
 
@@ -284,6 +283,5 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float,
               f"{eff('table4/contact/-0.4', 'table4/combined/-0.4')} |",
               f"| fig9/combined | G_p = 0 | 84.7 | {eff('fig9/contact', 'fig9/combined')} |"]
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
-    tmp = out_dir / "report.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, out_dir / "report.md")
+    with atomic_write(out_dir / "report.md", "w") as f:
+        f.write("\n".join(lines) + "\n")

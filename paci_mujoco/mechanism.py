@@ -22,10 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
+
+from paci_mujoco.outputs import atomic_write
 
 DATASHEET_CSV = Path(__file__).resolve().parent / "data" / "rpr220_fig1_relative_output.csv"
 PAINTS = ("white", "gray1", "gray2", "gray3", "yellow", "blue", "red", "green")
@@ -351,12 +352,10 @@ def main(argv: list[str] | None = None) -> int:
     figures(s, out)
     for p in s["paints"].values():
         p.pop("trace", None)
-    tmp = out / "mechanism.json.tmp"
-    tmp.write_text(json.dumps(s, indent=1))
-    os.replace(tmp, out / "mechanism.json")
-    tmp = out / "mechanism.md.tmp"
-    tmp.write_text(report(s))
-    os.replace(tmp, out / "mechanism.md")
+    with atomic_write(out / "mechanism.json", "w") as f:
+        f.write(json.dumps(s, indent=1))
+    with atomic_write(out / "mechanism.md", "w") as f:
+        f.write(report(s))
     print(f"wrote {out / 'mechanism.md'}")
     return 0
 

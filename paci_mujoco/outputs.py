@@ -91,12 +91,14 @@ def temp_beside(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[object]:
-    """Open a temporary file beside `path`; on success it replaces `path` (synced)."""
+def atomic_write(path: str | os.PathLike, mode: str = "wb", *, encoding: str | None = None,
+                 newline: str | None = None) -> Iterator[object]:
+    """Open a temporary file beside `path` (`mode`, `encoding`, `newline` as for `open`); on
+    success it replaces `path` (synced)."""
     path = Path(path)
     tmp = temp_beside(path)
     try:
-        with open(tmp, mode) as f:
+        with open(tmp, mode, encoding=encoding, newline=newline) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())

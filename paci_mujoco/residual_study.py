@@ -24,7 +24,6 @@ Nothing here changes the calibration file; ``--set sensor.residual_V`` and
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -35,6 +34,7 @@ from paci_mujoco.calibration import mean_peak_N
 from paci_mujoco.errors import UserError
 from paci_mujoco.experiments import PAPER_FIG9_N, PAPER_TABLE3_N, PAPER_TABLE4_N
 from paci_mujoco.materials import PAPER_REFLECTANCE_RATIO
+from paci_mujoco.outputs import atomic_write
 from paci_mujoco.paths import SCENARIO_DIR
 
 DEFAULT_RESIDUALS_V = (0.002, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
@@ -241,9 +241,8 @@ def write_study(out_dir: Path, study: dict) -> list[Path]:
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with atomic_write(path, "w") as f:
+        f.write(text)
 
 
 def study_markdown(study: dict) -> str:
@@ -352,10 +351,9 @@ def _plot(path: Path, study: dict) -> None:
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp)
+    with atomic_write(path) as f:
+        fig.savefig(f, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 __all__ = ["DEFAULT_RESIDUALS_V", "gray3_weakest", "munsell_luminous_reflectance",

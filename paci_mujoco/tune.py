@@ -68,6 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from paci_mujoco.errors import UserError, check_known
+from paci_mujoco.outputs import atomic_write
 from paci_mujoco.sweep import (
     METRIC_COLUMNS,
     Executor,
@@ -553,14 +554,12 @@ def write_tradeoff(res: TuneResult, path: Path) -> None:
 
     rows = [e.as_row(res.spec) for e in res.evaluations]
     cols = list(rows[0]) if rows else []
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as f:
+    with atomic_write(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(cols)
         for r in rows:
             w.writerow([format_value(r[c]) if not (isinstance(r[c], float) and math.isnan(r[c]))
                         else "" for c in cols])
-    tmp.replace(path)
 
 
 def _fmt(x: float | None, scale: float = 1.0, digits: int = 3) -> str:

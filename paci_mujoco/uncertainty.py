@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from paci_mujoco.errors import UserError
+from paci_mujoco.outputs import atomic_write
 
 # Trial SDs the paper gives (Table III and Table IV); Fig. 9 gives none.
 PAPER_SD_N = {"table3/none": 0.0553, "table3/white": 0.145, "table3/gray1": 0.115,
@@ -344,9 +345,8 @@ def run_ensemble(out: Path, *, members: int = 64, jobs: int = 1, backend: str = 
     else:
         log("uncertainty: the nominal calibration's Jacobians (shared by every member)")
         prep = prepare(log=log)
-        tmp = prep_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"design": design, "prep": prep}, indent=1))
-        os.replace(tmp, prep_path)
+        with atomic_write(prep_path, "w") as f:
+            f.write(json.dumps({"design": design, "prep": prep}, indent=1))
     samples = sample_params(members, seed)
     members_path = out / "members.jsonl"
     done = _load_members(members_path)
@@ -411,13 +411,11 @@ def write_outputs(out: Path, summary: dict) -> None:
            "rows": [{k: e.get(k) for k in ("id", "role", "paper_N", "median_N", "lo_N", "hi_N",
                                              "min_N", "max_N", "half_width_pct", "inside")}
                     for e in summary["rows"]]}
-    tmp = out / "uncertainty.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "uncertainty.json")
+    with atomic_write(out / "uncertainty.json", "w") as f:
+        f.write(json.dumps(doc, indent=1))
     _figure(out / "uncertainty.png", summary)
-    tmp = out / "uncertainty.md.tmp"
-    tmp.write_text(report(summary))
-    os.replace(tmp, out / "uncertainty.md")
+    with atomic_write(out / "uncertainty.md", "w") as f:
+        f.write(report(summary))
 
 
 def report(summary: dict) -> str:

@@ -1,0 +1,58 @@
+"""The study and report writers go through `outputs.atomic_write`: a unique temporary name (another
+run's temporary file in the same folder is never touched), the old file kept on a failure."""
+
+import json
+
+import pytest
+
+from paci_mujoco.outputs import atomic_write
+
+
+def test_atomic_write_passes_encoding_and_newline(tmp_path):
+    p = tmp_path / "t.csv"
+    with atomic_write(p, "w", newline="", encoding="utf-8") as f:
+        f.write("a\r\nü\n")
+    assert p.read_bytes() == "a\r\nü\n".encode()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["t.csv"]
+
+
+def test_the_report_leaves_another_runs_temporary_files_alone(tmp_path):
+    from test_report import _outcome
+
+    from paci_mujoco.experiments import paper_rows, summarize, write_report
+
+    rows = paper_rows(include_extensions=False)
+    outcomes = {r.id: [_outcome(r.id, k, 10.0) for k in range(2)] for r in rows}
+    # what a run writing with fixed temporary names would have left half-written
+    for name in ("results.json.tmp", "report.md.tmp"):
+        (tmp_path / name).write_text("another run's")
+    write_report(tmp_path, summarize(rows, outcomes), outcomes, 1.0, draw=lambda s: [])
+    assert json.loads((tmp_path / "results.json").read_text())["rows"]
+    for name in ("results.json.tmp", "report.md.tmp"):
+        assert (tmp_path / name).read_text() == "another run's"
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_a_failed_figure_keeps_the_old_one_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import matplotlib.figure
+    from test_residual_study import _point
+
+    from paci_mujoco.residual_study import STUDY_ROWS, munsell_residual_share, write_study
+
+    study = {"trials": 1, "points": [_point(3.5)],
+             "munsell": {**munsell_residual_share(), "residual_V": 0.11, "residual_share": 0.05},
+             "reference_1d": [], "paper_N": {k: v[2] for k, v in STUDY_ROWS.items()}}
+    png = tmp_path / "residual_study.png"
+    png.write_bytes(b"the old figure")
+
+    def half_then_fail(self, f, **kw):
+        f.write(b"\x89PNG half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_then_fail)
+    with pytest.raises(KeyboardInterrupt):
+        write_study(tmp_path, study)
+    assert png.read_bytes() == b"the old figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["residual_study.json",
+                                                          "residual_study.md",
+                                                          "residual_study.png"]
