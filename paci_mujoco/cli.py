@@ -39,22 +39,6 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
-def json_line(doc) -> str:
-    """`doc` as one line of JSON with every non-finite number as null (JSON has no NaN)."""
-    import math
-
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [clean(x) for x in v]
-        return v
-
-    return json.dumps(clean(doc), allow_nan=False, default=str)
-
-
 def _finite_or_none(x):
     """A number for JSON: None where it is missing or not finite (JSON has no NaN)."""
     import math
@@ -62,6 +46,21 @@ def _finite_or_none(x):
     if x is None or isinstance(x, bool):
         return x
     return float(x) if math.isfinite(x) else None
+
+
+def json_line(doc) -> str:
+    """`doc` as one line of JSON with every non-finite number as null (JSON has no NaN)."""
+
+    def clean(v):
+        if isinstance(v, float):
+            return _finite_or_none(v)
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(doc), allow_nan=False, default=str)
 
 
 def _summary(peaks: list) -> tuple:

@@ -53,6 +53,17 @@ def test_run_json_prints_the_documented_object():
                                      "second_peak"}
 
 
+def test_json_line_writes_every_non_finite_number_as_null():
+    import numpy as np
+
+    from paci_mujoco.cli import json_line
+
+    doc = {"a": float("nan"), "b": [float("inf"), np.float64("nan"), np.float64(0.25), 1.5],
+           "c": (-float("inf"), 2, True, None, "x"), "d": {"e": {"f": np.float64("-inf")}}}
+    assert json_line(doc) == ('{"a": null, "b": [null, null, 0.25, 1.5], '
+                              '"c": [null, 2, true, null, "x"], "d": {"e": {"f": null}}}')
+
+
 @pytest.mark.parametrize("args", [
     ["run", "missing.toml"],
     ["run", str(SCENARIO_DIR / "situation_c.toml"), "--set", "obstacle.color=pink"],
