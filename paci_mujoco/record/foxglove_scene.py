@@ -32,23 +32,14 @@ RAYS_ENTITY = "sensor/rays"
 RAYS_COLOR = (1.0, 0.35, 0.1, 0.6)  # the LEDs' near infrared, drawn orange
 
 
-def _quaternion_wxyz(mat: Any) -> tuple[float, float, float, float]:
-    """A unit quaternion (w, x, y, z) of a 3x3 rotation matrix (row-major nested lists)."""
-    m = np.asarray(mat, dtype=float).reshape(3, 3)
-    t = np.trace(m)
-    if t > 0.0:
-        s = 2.0 * np.sqrt(t + 1.0)
-        q = (0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s)
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        v = [0.0, 0.0, 0.0]
-        v[i] = 0.25 * s
-        v[j] = (m[j, i] + m[i, j]) / s
-        v[k] = (m[k, i] + m[i, k]) / s
-        q = ((m[k, j] - m[j, k]) / s, *v)
-    q = np.asarray(q) / np.linalg.norm(q)
+def quaternion_wxyz(mat: Any) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z), w >= 0, of a 3x3 rotation matrix (nested lists or nine
+    numbers, row-major like MuJoCo's geom_xmat), by MuJoCo's own `mju_mat2Quat`. The one
+    conversion of the recorders: Foxglove takes it as is, Rerun as (x, y, z, w)."""
+    import mujoco
+
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).reshape(9))
     if q[0] < 0:
         q = -q
     return tuple(float(c) for c in q)
@@ -56,7 +47,7 @@ def _quaternion_wxyz(mat: Any) -> tuple[float, float, float, float]:
 
 def _pose(prim: Any, pos: Any, mat: Any) -> None:
     prim.pose.position.x, prim.pose.position.y, prim.pose.position.z = (float(c) for c in pos)
-    w, x, y, z = _quaternion_wxyz(mat if mat is not None else np.eye(3))
+    w, x, y, z = quaternion_wxyz(mat if mat is not None else np.eye(3))
     o = prim.pose.orientation
     o.w, o.x, o.y, o.z = w, x, y, z
 

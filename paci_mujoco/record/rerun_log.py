@@ -173,9 +173,10 @@ def _quaternion_xyzw(geom: dict[str, Any]) -> list[list[float]]:
     mat = geom.get("mat")
     if mat is None:
         return [[0.0, 0.0, 0.0, 1.0]]
-    from scipy.spatial.transform import Rotation
+    from paci_mujoco.record.foxglove_scene import quaternion_wxyz
 
-    return [Rotation.from_matrix(np.asarray(mat, np.float64)).as_quat().tolist()]
+    w, x, y, z = quaternion_wxyz(mat)
+    return [[x, y, z, w]]
 
 
 def _log_geom(rec: Any, path: str, geom: dict[str, Any]) -> None:
