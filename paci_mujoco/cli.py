@@ -68,7 +68,8 @@ def _summary(peaks: list) -> tuple:
     got = [p for p in peaks if p is not None]
     if not got:
         return None, None
-    return statistics.fmean(got), (statistics.stdev(got) if len(got) > 1 else 0.0)
+    # a sample SD needs two trials: with one it is undefined (null), not 0
+    return statistics.fmean(got), (statistics.stdev(got) if len(got) > 1 else None)
 
 
 def cmd_run(a) -> int:
@@ -154,32 +155,35 @@ def cmd_run(a) -> int:
                                + ", ".join(map(str, paths)))
         raise
     written = logs.commit() if logs is not None else []
-    if recordings is not None and (saved := recordings.finish()):
-        print("paci-mujoco: wrote " + ", ".join(map(str, saved)), file=sys.stderr)
+    saved = (recordings.finish() or []) if recordings is not None else []
     mean, sd = _summary([t["peak_force_N"] for t in out])
     doc = {"scenario": str(a.scenario), "overrides": overrides, "trials": out,
            "peak_force_mean_N": mean, "peak_force_sd_N": sd,
            "n_contact": sum(t["peak_force_N"] is not None for t in out),
-           "logs": [str(p) for p in written]}
+           "logs": [str(p) for p in written], "rerun_files": [str(p) for p in saved]}
     if a.json:
         print(json_line(doc))
     else:
         for t in out:
+            stop = ", STRUCK A RAIL END STOP" if t["rail_stop"] else ""
             if t["peak_force_N"] is None:
-                print(f"seed {t['seed']}: no contact within duration_s ({sc.duration_s:g} s)")
+                print(f"seed {t['seed']}: no contact within duration_s ({sc.duration_s:g} s)"
+                      + stop)
                 continue
             print(f"seed {t['seed']}: peak contact force {t['peak_force_N']:.3f} N, "
                   f"pre-contact displacement {1e3 * t['precontact_displacement_m']:.1f} mm, "
-                  f"second peak {'yes' if t['second_peak'] else 'no'}"
-                  + (", STRUCK A RAIL END STOP" if t["rail_stop"] else ""))
+                  f"second peak {'yes' if t['second_peak'] else 'no'}" + stop)
+        n, hit = len(out), doc["n_contact"]
         if mean is None:
-            print(f"no contact in any of the {len(out)} trials")
+            print("no contact in the one trial" if n == 1 else f"no contact in any of the {n} "
+                  "trials")
         else:
-            print(f"mean {mean:.3f} N, SD {sd:.3f} N"
-                  + (f" (over the {doc['n_contact']} trials with contact)"
-                     if doc["n_contact"] < len(out) else ""))
-        if written:
-            print("wrote " + ", ".join(map(str, written)))
+            spread = "SD n/a (one trial)" if sd is None else f"SD {sd:.3f} N"
+            print(f"mean {mean:.3f} N, {spread}"
+                  + (f" (over the {hit} trial{'s' if hit > 1 else ''} with contact)"
+                     if hit < n else ""))
+        if written or saved:
+            print("wrote " + ", ".join(map(str, [*written, *saved])))
     return 0
 
 

@@ -110,6 +110,10 @@ def _run_one(args) -> TrialOutcome:
         traces["ctrl_t_s"] = r.ctrl["t_s"].tolist()
         traces["f_p_N"] = r.ctrl["f_p_N"].tolist()
         traces["x_d_m"] = r.ctrl["x_d_m"].tolist()
+        # the metrics' contact and impact (the figures mark them)
+        traces["contact_time_s"] = met.contact_time_s
+        traces["impact"] = (None if met.peak_time_s is None
+                            else [met.peak_time_s, met.peak_force_N])
     if mcap_dir is not None:
         from paci_mujoco.record.mcap_log import write_mcap
 
@@ -153,7 +157,7 @@ def summarize(rows: list[Row], outcomes: dict) -> dict:
         # Mean and SD over the trials with contact; a row without any has neither (null).
         hit = [v for v in peaks if v is not None]
         mean = float(statistics.fmean(hit)) if hit else None
-        sd = (float(statistics.stdev(hit)) if len(hit) > 1 else 0.0) if hit else None
+        sd = float(statistics.stdev(hit)) if len(hit) > 1 else None  # undefined for one
         entry = {"id": r.id, "paper_N": r.paper_N, "sim_mean_N": mean, "sim_sd_N": sd,
                  "sim_trials_N": peaks, "role": r.role,
                  "deviation_pct": (None if r.paper_N is None or mean is None
@@ -245,8 +249,8 @@ def write_report(out_dir: Path, summary: dict, outcomes: dict, wall_s: float,
         paper = "-" if e["paper_N"] is None else f"{e['paper_N']:.2f}"
         dev = "-" if e["deviation_pct"] is None else f"{e['deviation_pct']:+.1f} %"
         trials = ", ".join("no contact" if v is None else f"{v:.2f}" for v in e["sim_trials_N"])
-        mean_sd = ("- | -" if e["sim_mean_N"] is None
-                   else f"{e['sim_mean_N']:.2f} | {e['sim_sd_N']:.3f}")
+        mean_sd = ("-" if e["sim_mean_N"] is None else f"{e['sim_mean_N']:.2f}") + " | " + (
+            "-" if e["sim_sd_N"] is None else f"{e['sim_sd_N']:.3f}")
         flag = "" if all(e["contact"]) else " (no contact in some trials)"
         if any(e.get("rail_stop", [])):
             flag += (f" (RAIL STOP struck in {sum(e['rail_stop'])} of {len(e['rail_stop'])} "

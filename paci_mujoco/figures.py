@@ -79,13 +79,21 @@ def trial_figures(out_dir: Path, summary: dict, traces: dict) -> list[Path]:
         fig.savefig(paths[-1], dpi=120)
         plt.close(fig)
         fig, ax = plt.subplots(figsize=(6, 3.5))
-        for tr, lab in ((a, "G_p = 0"), (b, "G_p = 0.8")):
+        for k, (tr, lab) in enumerate(((a, "G_p = 0"), (b, "G_p = 0.8"))):
             t = np.array(tr["t_s"])
             f = np.array(tr["contact_force_N"])
-            i0 = int(np.argmax(f > 0.05)) if np.any(f > 0.05) else 0
-            ax.plot(t - t[i0], f, label=lab)
+            t0 = tr.get("contact_time_s")
+            if t0 is None:  # traces without the metrics' contact time: the first force
+                t0 = float(t[int(np.argmax(f > 0.05))]) if np.any(f > 0.05) else 0.0
+            ax.plot(t - t0, f, color=f"C{k}", label=lab)
+            if tr.get("impact"):  # the impact force by Fig. 9's rule (the first peak)
+                t_pk, f_pk = tr["impact"]
+                ax.plot(t_pk - t0, f_pk, "o", color=f"C{k}", markerfacecolor="none")
+                ax.annotate(f"impact {f_pk:.2f} N", (t_pk - t0, f_pk), xytext=(6, 4),
+                            textcoords="offset points", fontsize=7, color=f"C{k}")
         ax.set(xlim=(-0.05, 0.5), xlabel="time from contact (s)", ylabel="contact force (N)",
-               title="Fig. 9: contact force")
+               title="Fig. 9: contact force (o: impact force, the first peak)")
+        ax.set_ylim(top=1.1 * ax.get_ylim()[1])  # room for the labels under the title
         ax.legend()
         fig.tight_layout()
         paths.append(out_dir / "fig9_force.png")
@@ -94,16 +102,18 @@ def trial_figures(out_dir: Path, summary: dict, traces: dict) -> list[Path]:
     eff = summary.get("reduction_effect_pct", {})
     if eff:
         fig, ax = plt.subplots(figsize=(5, 4))
-        for c in COLOR_NAMES:
-            if c in eff:
-                ax.scatter(100 * PAPER_REFLECTANCE_RATIO[c], eff[c]["paper"], marker="o",
-                           color="C0", label="paper" if c == "white" else None)
-                ax.scatter(100 * summary["reflectance_ratio"][c].get("sim", np.nan),
-                           eff[c]["sim"], marker="x", color="C3",
-                           label="simulation" if c == "white" else None)
-                ax.annotate(c, (100 * PAPER_REFLECTANCE_RATIO[c], eff[c]["paper"]), fontsize=7)
+        for k, c in enumerate(c for c in COLOR_NAMES if c in eff):
+            paper = (100 * PAPER_REFLECTANCE_RATIO[c], eff[c]["paper"])
+            sim = (100 * summary["reflectance_ratio"][c].get("sim", np.nan), eff[c]["sim"])
+            ax.scatter(*paper, marker="o", color="C0", label="paper" if c == "white" else None)
+            ax.scatter(*sim, marker="x", color="C3", label="simulation" if c == "white" else None)
+            # a grey line pairs each paint's two points; the label sits at the paper's point,
+            # above and below in turn (four paints lie within 5 % of each other)
+            ax.plot([paper[0], sim[0]], [paper[1], sim[1]], color="0.75", lw=0.8, zorder=0)
+            ax.annotate(c, paper, xytext=(4, 5 if k % 2 == 0 else -10),
+                        textcoords="offset points", fontsize=7)
         ax.set(xlabel="reflectance ratio to White (%)", ylabel="impact reduction effect (%)",
-               title="Reflectance vs. impact reduction")
+               title="Reflectance vs. impact reduction (Table III)")
         ax.legend()
         fig.tight_layout()
         paths.append(out_dir / "reflectance_vs_reduction.png")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import signal
@@ -383,8 +384,7 @@ def test_a_two_trial_run_saves_one_recording_per_trial(tmp_path):
     assert p.returncode == 0, p.stderr
     files = [tmp_path / "run_trial0.rrd", tmp_path / "run_trial1.rrd"]
     assert sorted(tmp_path.iterdir()) == files  # no temporary file left, no run.rrd
-    for f in files:
-        assert str(f) in p.stderr
+    assert json.loads(p.stdout)["rerun_files"] == [str(f) for f in files]
     ids = [_recordings(f) for f in files]
     assert [len(r) for r in ids] == [1, 1]
     assert ids[0][0].recording_id.startswith("trial0-seed")
@@ -411,6 +411,9 @@ def test_a_saved_recording_needs_no_optimize(saved, tmp_path):
 
 @pytest.mark.rerun
 @pytest.mark.skipif(_rerun_bin() is None, reason="the rerun binary (rerun-sdk) is missing")
+# What a server saves from a live stream has no footer (a footer is written when a file is
+# closed by its writer), so the reader falls back to a whole-file scan and says so.
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_every_trial_streams_to_a_viewer_as_its_own_recording(result, tmp_path):
     received = tmp_path / "received.rrd"
     with _rerun_server(received) as url:

@@ -12,8 +12,8 @@ Where scipy.signal is already imported, its C implementation is used; elsewhere 
 simulation and every log read: nothing else in a run needs scipy.signal) the numpy form here
 saves the import. Only peaks at least ``p`` above the signal's minimum can have a prominence of
 ``p`` (a prominence is a height above some sample), so only those are measured: on a force
-trace that is a handful instead of every noise ripple. Signals with NaN go to scipy. `tests/test_peaks.py` holds the two to the same
-indices.
+trace that is a handful instead of every noise ripple. Signals with NaN go to scipy.
+`tests/test_peaks.py` holds the two to the same indices.
 """
 
 from __future__ import annotations

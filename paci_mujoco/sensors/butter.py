@@ -103,7 +103,7 @@ def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tuple[np.ndarray,
     coef = sos.tolist()
     y = []
     for x_cur in np.asarray(x, dtype=np.float64).tolist():
-        for c, st in zip(coef, z):
+        for c, st in zip(coef, z, strict=True):
             x_new = c[0] * x_cur + st[0]
             st[0] = c[1] * x_cur - c[4] * x_new + st[1]
             st[1] = c[2] * x_cur - c[5] * x_new
