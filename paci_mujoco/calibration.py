@@ -201,7 +201,11 @@ def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print,
         return mechanics_with_damping(dict(zip(names, np.exp(x), strict=True)), damping_ratio,
                                       plant_kg)
 
+    calls = 0  # simulated evaluations: least_squares' nfev leaves out its Jacobian's
+
     def residuals(x):
+        nonlocal calls
+        calls += 1
         rig = rig_of(x)
         targets = list(CALIBRATION_TARGETS_N.values())
         peaks = trials_map(_peak_task, [(scenario_dir, file, {**extra, **ov}, rig)
@@ -217,7 +221,8 @@ def fit_mechanics(scenario_dir: Path, *, max_nfev: int = 60, log=print,
     return {"rig": fitted,
             "residuals_pct": {k: float(100 * r) for k, r in
                               zip(CALIBRATION_TARGETS_N, sol.fun, strict=True)},
-            "nfev": int(sol.nfev), "damping_ratio": float(damping_ratio)}
+            "nfev": int(sol.nfev), "evaluations": calls,
+            "damping_ratio": float(damping_ratio)}
 
 
 # The sensor's one calibration point (the README, Results): White at G_p = 0.8 in Table III.
@@ -312,6 +317,8 @@ def write_calibration(path: Path, fitted: dict, nir: dict, sensor: dict) -> None
              'fitted_to = "' + ", ".join(f"{k} ({v[2]} N)" for k, v in
                                        CALIBRATION_TARGETS_N.items()) + '"',
              f"function_evaluations = {fitted['nfev']}",
+             "# least_squares' count; with its finite-difference Jacobians the fit simulated "
+             f"{fitted.get('evaluations', fitted['nfev'])} evaluations of four trials",
              f"contact_damping_ratio = {fitted.get('damping_ratio', CONTACT_DAMPING_RATIO)!r}",
              '# contact_damping_N_s_m is not fitted: 2 zeta sqrt(k mu) at that damping ratio '
              '(models/dual_linear_stage/README.md [8])', "",

@@ -109,7 +109,7 @@ def cmd_run(a) -> int:
             if recordings is not None:
                 st = recordings.trial(k, seed + k)
                 on_chunk = st.on_chunk
-            sim = Simulation(sc, seed=seed + k, rays_rate_hz=50.0 if recordings else 0.0,
+            sim = Simulation(sc, trial=k, seed=seed + k, rays_rate_hz=50.0 if recordings else 0.0,
                              on_chunk=on_chunk)
             if a.viewer:
                 sim.on_chunk = _with_viewer(sim, on_chunk)

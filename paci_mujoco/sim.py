@@ -150,7 +150,7 @@ class Simulation:
     interpolation accuracy.
     """
 
-    def __init__(self, sc: Scenario, *, trial: int = 0, seed: int | None = None,
+    def __init__(self, sc: Scenario, *, trial: int | None = None, seed: int | None = None,
                  controller: Controller | None = None,
                  virtual_force: VirtualForce | None = None,
                  sensor_law: SensorLaw | None = None,
@@ -169,7 +169,8 @@ class Simulation:
             raise ValueError("reference_sensor casts the rays every step; it cannot be combined "
                              "with a sensor_law")
         self.sc = sc
-        self.seed = sc.seed + trial if seed is None else seed
+        self.trial = None if trial is None else int(trial)  # None: not told (in the log too)
+        self.seed = sc.seed + (self.trial or 0) if seed is None else seed
         cal = load_calibration(sc.calibration)  # a user calibration (scenario.calibration)
         self.calibration = cal
         self.paint = obstacle_paint(sc.obstacle, cal.nir_reflectance)
@@ -662,6 +663,7 @@ class Simulation:
         meta = {
             "scenario": self.sc.as_dict(),
             "seed": self.seed,
+            "trial": self.trial,  # of the run; the scenario's `trials` is its file's default
             "calibration": self.calibration.as_dict(),
             "package_version": __version__,
             "complete": bool(self.complete if complete is None else complete),

@@ -38,6 +38,7 @@ def inspect_recording(
         "path": str(path),
         "scenario": result.meta.get("scenario"),
         "seed": result.meta.get("seed"),
+        "trial": result.meta.get("trial"),
         "package_version": result.meta.get("package_version"),
         "complete": bool(result.meta.get("complete", True)),
         "diverged_at_s": result.meta.get("diverged_at_s"),
@@ -88,7 +89,8 @@ def format_inspection(d: dict[str, Any]) -> str:
     rate = d.get("measurement_rate_hz")
     lines = [
         row("recording", f"{d['path']} ({status})"),
-        row("seed / version", f"{d.get('seed')} / paci-mujoco {d.get('package_version')}"),
+        row("trial / seed", f"{'-' if d.get('trial') is None else d['trial']} / "
+            f"{d.get('seed')}  (paci-mujoco {d.get('package_version')})"),
         row(
             "duration",
             f"{d['duration_s']:.4f} s, {d['n_samples']} samples"
