@@ -101,6 +101,11 @@ def cmd_run(a) -> int:
         except UserError as e:
             print(f"paci-mujoco: {e}; simulating without Rerun", file=sys.stderr)
     logs = RunLogs(a.mcap, trials) if a.mcap else None
+    writer = None  # several trials' logs: written by a second process while the next one runs
+    if logs is not None and trials > 1 and recordings is None and not a.viewer:
+        from paci_mujoco.record.log_writer import BackgroundLogWriter
+
+        writer = BackgroundLogWriter.start_if_safe()
     out = []
     try:
         for k in range(trials):
@@ -129,7 +134,9 @@ def cmd_run(a) -> int:
                 raise
             if st is not None:
                 st.close(r)
-            if logs is not None:
+            if logs is not None and writer is not None:
+                logs.write(k, lambda tmp, r=r: writer.submit(tmp, r, _attachments(sc)))
+            elif logs is not None:
                 try:
                     _write_log(logs, k, r, sc)
                 except BaseException:  # interrupted while writing: keep what the trial gave
@@ -144,16 +151,24 @@ def cmd_run(a) -> int:
                         "second_peak": met.second_peak,
                         "contact_time_s": _finite_or_none(met.contact_time_s),
                         "rail_stop": bool(met.rail_stop)})
+        if writer is not None:
+            writer.wait()  # the last trials' logs; an error in one is raised here
     except BaseException as e:
         if recordings is not None:
             with contextlib.suppress(Exception):
                 recordings.abort()
+        if writer is not None:  # the finished trials' logs in flight: whole, then incomplete
+            with contextlib.suppress(BaseException):
+                writer.wait()
         if logs is not None:
             paths = logs.abandon()
             if paths:  # said on the error's own line (main prints it)
                 e.paci_note = ("the run did not finish; its logs so far are kept as "
                                + ", ".join(map(str, paths)))
         raise
+    finally:
+        if writer is not None:
+            writer.close()
     written = logs.commit() if logs is not None else []
     saved = (recordings.finish() or []) if recordings is not None else []
     mean, sd = _summary([t["peak_force_N"] for t in out])

@@ -1,0 +1,90 @@
+"""Logs written by the second process: the same bytes, errors raised, signals handled."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from paci_mujoco import cli
+from paci_mujoco.paths import SCENARIO_DIR
+from paci_mujoco.record.log_writer import BackgroundLogWriter
+from paci_mujoco.record.mcap_log import read_mcap, write_mcap
+from paci_mujoco.scenario import load_scenario
+from paci_mujoco.sim import Simulation
+
+PACIC = SCENARIO_DIR / "table4_pacic.toml"
+
+
+def test_a_multi_trial_run_writes_the_bytes_of_the_in_process_writer(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli", "run", str(PACIC), "--trials",
+                        "3", "--set", "scenario.duration_s=0.3", "--mcap", "run.mcap"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    sc = load_scenario(PACIC, {"scenario.duration_s": 0.3})
+    for k in range(3):
+        r = Simulation(sc, trial=k, seed=sc.seed + k).run()
+        write_mcap(tmp_path / f"ref{k}.mcap", r, attachments=cli._attachments(sc))
+        assert (tmp_path / f"run_trial{k}.mcap").read_bytes() == \
+            (tmp_path / f"ref{k}.mcap").read_bytes()
+    assert sorted(q.name for q in tmp_path.iterdir()) == [
+        "ref0.mcap", "ref1.mcap", "ref2.mcap", "run_trial0.mcap", "run_trial1.mcap",
+        "run_trial2.mcap"]
+
+
+def test_a_failed_write_is_raised_naming_the_log(tmp_path):
+    sc = load_scenario(PACIC, {"scenario.duration_s": 0.05})
+    r = Simulation(sc).run()
+    w = BackgroundLogWriter.start_if_safe()
+    if w is None:
+        pytest.skip("forking is not used on this platform or with threads running")
+    try:
+        w.submit(tmp_path / "ok.mcap", r, {})
+        w.submit(tmp_path / "no" / "such" / "folder.mcap", r, {})
+        with pytest.raises(RuntimeError, match="folder.mcap"):
+            w.wait()
+    finally:
+        w.close()
+    assert read_mcap(tmp_path / "ok.mcap").meas["t_s"].size == r.meas["t_s"].size
+    assert not w._proc.is_alive()
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_mid_run_keeps_every_finished_trial_whole(tmp_path, sig, rc):
+    """Signalled during trial 2 of 4: trials 0 and 1 (written by the second process) and the
+    cut trial 2 are kept as incomplete logs, each readable; no temporary file; the child ends.
+    SIGINT goes to the whole process group, as Ctrl-C does."""
+    code = ("import pathlib, sys\n"
+            "from paci_mujoco import cli, sim\n"
+            "start = sim.Simulation.start\n"
+            "def started(self):\n"
+            "    start(self)\n"
+            f"    pathlib.Path({str(tmp_path / 'started')!r}, str(self.trial)).touch()\n"
+            "sim.Simulation.start = started\n"
+            "sys.exit(cli.main(sys.argv[1:]))\n")
+    (tmp_path / "started").mkdir()
+    p = subprocess.Popen([sys.executable, "-c", code, "run", str(PACIC), "--trials", "4",
+                          "--set", "scenario.duration_s=5", "--mcap", "run.mcap"],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    t0 = time.monotonic()
+    while not (tmp_path / "started" / "2").exists() and p.poll() is None \
+            and time.monotonic() - t0 < 120:
+        time.sleep(0.02)
+    time.sleep(0.1)
+    if sig == signal.SIGINT:
+        import os
+
+        os.killpg(p.pid, sig)  # the writer child is in the group too
+    else:
+        p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == rc, err
+    names = sorted(q.name for q in tmp_path.iterdir())
+    assert names == ["run_trial0.incomplete.mcap", "run_trial1.incomplete.mcap",
+                     "run_trial2.incomplete.mcap", "started"], names
+    for k in range(3):
+        r = read_mcap(tmp_path / f"run_trial{k}.incomplete.mcap")
+        assert r.meta["trial"] == k
+        assert (r.meas["t_s"].size == 50_000) is (k < 2)  # the finished ones are whole
