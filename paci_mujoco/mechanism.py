@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from paci_mujoco.outputs import atomic_write
+from paci_mujoco.outputs import atomic_write, save_figure
 
 DATASHEET_CSV = Path(__file__).resolve().parent / "data" / "rpr220_fig1_relative_output.csv"
 PAINTS = ("white", "gray1", "gray2", "gray3", "yellow", "blue", "red", "green")
@@ -198,7 +198,7 @@ def figures(s: dict, out: Path) -> list[Path]:
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     p = out / "mechanism_force_balance.png"
-    fig.savefig(p, dpi=100)
+    save_figure(fig, p, dpi=100)
     plt.close(fig)
     paths.append(p)
     # 2: per paint: impulse vs closed form, retreat, closing speed, impact.
@@ -224,7 +224,7 @@ def figures(s: dict, out: Path) -> list[Path]:
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     p = out / "mechanism_per_paint.png"
-    fig.savefig(p, dpi=100)
+    save_figure(fig, p, dpi=100)
     plt.close(fig)
     paths.append(p)
     # 3: what the trend requires.
@@ -241,7 +241,7 @@ def figures(s: dict, out: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     p = out / "mechanism_trend.png"
-    fig.savefig(p, dpi=100)
+    save_figure(fig, p, dpi=100)
     plt.close(fig)
     paths.append(p)
     # 4: the datasheet.
@@ -258,7 +258,7 @@ def figures(s: dict, out: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     p = out / "mechanism_datasheet.png"
-    fig.savefig(p, dpi=100)
+    save_figure(fig, p, dpi=100)
     plt.close(fig)
     paths.append(p)
     return paths
@@ -346,7 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     if a.report_only:
-        (out / "mechanism.md").write_text(report(json.loads((out / "mechanism.json").read_text())))
+        text = report(json.loads((out / "mechanism.json").read_text()))
+        with atomic_write(out / "mechanism.md", "w") as f:
+            f.write(text)
         return 0
     s = study()
     figures(s, out)

@@ -110,6 +110,16 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", *, encoding: str | N
     _fsync_dir(path.parent)
 
 
+def save_figure(fig, path: str | os.PathLike, **kwargs) -> Path:
+    """`fig.savefig` through `atomic_write`: a failed or interrupted save keeps the old file.
+    The format is the file's suffix (png by default); `kwargs` go to savefig."""
+    path = Path(path)
+    kwargs.setdefault("format", path.suffix.lstrip(".").lower() or "png")
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, **kwargs)
+    return path
+
+
 def incomplete_path(path: str | os.PathLike) -> Path:
     """``X.mcap`` -> ``X.incomplete.mcap`` (the name says the run was interrupted)."""
     p = Path(path)

@@ -68,7 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from paci_mujoco.errors import UserError, check_known
-from paci_mujoco.outputs import atomic_write
+from paci_mujoco.outputs import atomic_write, save_figure
 from paci_mujoco.sweep import (
     METRIC_COLUMNS,
     Executor,
@@ -625,7 +625,8 @@ def write_markdown(res: TuneResult, path: Path) -> None:
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"{res.computed} trials computed ({res.wall_s:.1f} s); every trial is in "
               f"`{res.files['evaluations'].name}`, this table in `{res.files['tradeoff'].name}`."]
-    path.write_text("\n".join(lines) + "\n")
+    with atomic_write(path, "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
 
 
 def plot_tune(res: TuneResult, png: Path) -> None:
@@ -683,7 +684,7 @@ def plot_tune(res: TuneResult, png: Path) -> None:
     fig.suptitle(f"{s.name}: {len(s.conditions)} condition(s), {s.trials} trial(s) each",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(png, dpi=110)
+    save_figure(fig, png, dpi=110)
 
 
 # -- the command line -------------------------------------------------------------------------

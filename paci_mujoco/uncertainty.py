@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from paci_mujoco.errors import UserError
-from paci_mujoco.outputs import atomic_write
+from paci_mujoco.outputs import atomic_write, save_figure
 
 # Trial SDs the paper gives (Table III and Table IV); Fig. 9 gives none.
 PAPER_SD_N = {"table3/none": 0.0553, "table3/white": 0.145, "table3/gray1": 0.115,
@@ -499,7 +499,7 @@ def _figure(path: Path, summary: dict) -> None:
                  "grey: calibration", fontsize=9)
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

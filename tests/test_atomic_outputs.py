@@ -56,3 +56,24 @@ def test_a_failed_figure_keeps_the_old_one_and_leaves_no_temporary_file(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["residual_study.json",
                                                           "residual_study.md",
                                                           "residual_study.png"]
+
+
+def test_characterize_out_keeps_the_old_png_when_the_save_fails(tmp_path, monkeypatch):
+    """`paci-mujoco characterize --out X.png` (and tune's, uncertainty's and mechanism's
+    figures) save through outputs.save_figure."""
+    import matplotlib.figure
+
+    from paci_mujoco.sensors.characterize import characterize
+
+    png = tmp_path / "c.png"
+    png.write_bytes(b"the old figure")
+
+    def half_then_fail(self, f, **kw):
+        f.write(b"\x89PNG half")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_then_fail)
+    with pytest.raises(OSError):
+        characterize(png)
+    assert png.read_bytes() == b"the old figure"
+    assert [p.name for p in tmp_path.iterdir()] == ["c.png"]

@@ -96,7 +96,9 @@ def plot_ftra(
     ax2.set_xlabel(r"$\omega_i/\omega_a$")
     ax2.set_ylabel(r"$\omega_a t_\mathrm{ex}$ (> 0: extremum after contact)")
     ax2.legend(fontsize=8)
-    fig.savefig(path, dpi=120)
+    from paci_mujoco.outputs import save_figure
+
+    save_figure(fig, path, dpi=120)
     return path
 
 

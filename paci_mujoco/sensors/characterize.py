@@ -53,6 +53,8 @@ def characterize(png: Path | None = None) -> dict:
                title="Emulated photoreflector")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(png, dpi=120)
+        from paci_mujoco.outputs import save_figure
+
+        save_figure(fig, png, dpi=120)
         plt.close(fig)
     return out
