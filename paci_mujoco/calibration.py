@@ -44,6 +44,9 @@ _CACHE: dict[str, Calibration] = {}
 
 
 def load_calibration(path: str | Path | None = None) -> Calibration:
+    """The package's calibration, or a user's calibration file read over it: a key the file
+    leaves out keeps the package's calibrated value (not the model's uncalibrated default).
+    Cached by path; a bad file is one UserError line naming it."""
     path = Path(path) if path is not None else CALIBRATION_FILE
     key = str(path)
     if key in _CACHE:
@@ -57,6 +60,10 @@ def load_calibration(path: str | Path | None = None) -> Calibration:
         raise UserError(text if "calibration file" in text else f"calibration file {text}") \
             from None
     _check_calibration(raw, path)
+    if path.resolve() != CALIBRATION_FILE.resolve():
+        base = load_calibration()
+        raw = {**raw, **{t: {**getattr(base, t), **raw.get(t, {})}
+                         for t in ("rig", "driver", "sensor", "nir_reflectance")}}
     cal = Calibration(rig=raw.get("rig", {}), driver=raw.get("driver", {}),
                       sensor=raw.get("sensor", {}),
                       nir_reflectance=raw.get("nir_reflectance", {}),
@@ -81,9 +88,10 @@ def _check_calibration(raw: dict, path: Path) -> None:
             raise UserError(f"{where}: unknown table [{table}]"
                             f"{did_you_mean(table, _CALIBRATION_TABLES)}; a calibration file "
                             f"holds [{'], ['.join(_CALIBRATION_TABLES)}]")
-    if not raw.get("rig"):
-        raise UserError(f"{where}: has no [rig] table, so it is not a calibration file "
-                        "(`paci-mujoco calibrate --out FILE` writes one)")
+    if not any(raw.get(t) for t in ("rig", "driver", "sensor", "nir_reflectance")):
+        raise UserError(f"{where}: holds none of [rig], [driver], [sensor], [nir_reflectance], "
+                        "so it is not a calibration file (`paci-mujoco calibrate --out FILE` "
+                        "writes one)")
     for table, cls in (("rig", RigParams), ("driver", DriverGains), ("sensor", SensorSpec)):
         build(cls, raw.get(table, {}), where, table)
     nir = raw.get("nir_reflectance", {})

@@ -80,6 +80,8 @@ def cmd_run(a) -> int:
 
     overrides = _parse_sets(a.set)
     if a.calibration:
+        if not Path(a.calibration).is_file():
+            raise UserError(f"--calibration {a.calibration}: no such calibration file")
         overrides = {"scenario.calibration": str(Path(a.calibration).resolve()), **overrides}
     check_run("run", trials=a.trials, seed=a.seed)
     if a.mcap:

@@ -114,6 +114,13 @@ def _run_one(args) -> TrialOutcome:
         traces["contact_time_s"] = met.contact_time_s
         traces["impact"] = (None if met.peak_time_s is None
                             else [met.peak_time_s, met.peak_force_N])
+        if met.contact_time_s is not None and met.peak_time_s is not None:
+            from paci_mujoco.analysis.metrics import IMPACT_WINDOW_S
+
+            # Fig. 9's rule found no peak within the window: its largest force (at its end)
+            traces["impact_at_window_end"] = (
+                met.rule == "first_peak"
+                and met.peak_time_s >= met.contact_time_s + IMPACT_WINDOW_S - 1.5 * sim.dt)
     if mcap_dir is not None:
         from paci_mujoco.record.mcap_log import write_mcap
 

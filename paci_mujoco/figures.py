@@ -88,11 +88,13 @@ def trial_figures(out_dir: Path, summary: dict, traces: dict) -> list[Path]:
             ax.plot(t - t0, f, color=f"C{k}", label=lab)
             if tr.get("impact"):  # the impact force by Fig. 9's rule (the first peak)
                 t_pk, f_pk = tr["impact"]
+                how = ("no peak within 50 ms: the force then" if tr.get("impact_at_window_end")
+                       else "the first peak")
                 ax.plot(t_pk - t0, f_pk, "o", color=f"C{k}", markerfacecolor="none")
-                ax.annotate(f"impact {f_pk:.2f} N", (t_pk - t0, f_pk), xytext=(6, 4),
+                ax.annotate(f"impact {f_pk:.2f} N ({how})", (t_pk - t0, f_pk), xytext=(6, 4),
                             textcoords="offset points", fontsize=7, color=f"C{k}")
         ax.set(xlim=(-0.05, 0.5), xlabel="time from contact (s)", ylabel="contact force (N)",
-               title="Fig. 9: contact force (o: impact force, the first peak)")
+               title="Fig. 9: contact force (o: the impact force)")
         ax.set_ylim(top=1.1 * ax.get_ylim()[1])  # room for the labels under the title
         ax.legend()
         fig.tight_layout()

@@ -174,8 +174,8 @@ class RunLogs:
             dest = self.final_path(k)
             os.replace(self._tmp.pop(k), dest)
             written.append(dest)
-        for q in stale:
-            if q not in written and (self.n > 1 or q.name.endswith(".incomplete" + q.suffix)):
+        for q in stale:  # an earlier run's set (X_trialK for a one-trial run: all of them)
+            if q not in written:
                 with contextlib.suppress(FileNotFoundError):
                     q.unlink()
         _fsync_dir(self.target.parent)

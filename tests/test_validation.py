@@ -119,7 +119,8 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
 
 
 CALIBRATION_FILES = {
-    "empty.toml": ("", "has no [rig] table, so it is not a calibration file"),
+    "empty.toml": ("", "holds none of [rig], [driver], [sensor], [nir_reflectance], so it is "
+                       "not a calibration file"),
     "scenario.toml": (PACIC.read_text(), "unknown table [scenario]; a calibration file holds"),
     "typo.toml": ("[rig]\nobstacle_mas_kg = 0.3\n",
                   "unknown key 'rig.obstacle_mas_kg' (did you mean 'obstacle_mass_kg'?)"),
@@ -147,6 +148,25 @@ def test_a_file_that_is_no_calibration_is_refused_naming_it(tmp_path, name):
     assert len(lines) == 1 and lines[0].startswith("paci-mujoco: calibration file "), p.stderr
     assert f"{tmp_path / name}: " in lines[0] and words in lines[0], lines[0]
     assert p.stdout == ""
+
+
+def test_a_partial_calibration_file_is_read_over_the_packaged_one(tmp_path):
+    """A key the file leaves out keeps the package's calibrated value: a file holding only the
+    mass runs exactly as the packaged file with only that value changed."""
+    from paci_mujoco.calibration import CALIBRATION_FILE
+
+    (tmp_path / "part.toml").write_text("[rig]\nobstacle_mass_kg = 0.3\n")
+    full = CALIBRATION_FILE.read_text()
+    assert "obstacle_mass_kg = 0.324991\n" in full
+    (tmp_path / "full.toml").write_text(full.replace("obstacle_mass_kg = 0.324991\n",
+                                                     "obstacle_mass_kg = 0.3\n"))
+    runs = [json.loads(_cli("run", "table3_position_mode", "--trials", "1", "--json",
+                            "--calibration", name, cwd=tmp_path).stdout)["trials"]
+            for name in ("part.toml", "full.toml")]
+    assert runs[0] == runs[1]
+    p = _cli("run", "table3_position_mode", "--calibration", "nofile.toml", cwd=tmp_path)
+    assert p.returncode == 2
+    assert p.stderr.strip() == "paci-mujoco: --calibration nofile.toml: no such calibration file"
 
 
 def test_an_unknown_scenario_name_suggests_the_closest_and_the_list():
@@ -238,6 +258,16 @@ def test_a_multi_trial_run_replaces_an_earlier_set_and_prints_every_path(tmp_pat
     assert p.returncode == 0, p.stderr
     assert sorted(q.name for q in tmp_path.iterdir()) == ["run_trial0.mcap", "run_trial1.mcap"]
     assert "wrote run_trial0.mcap, run_trial1.mcap" in p.stdout
+
+
+def test_a_one_trial_run_replaces_an_earlier_multi_trial_set(tmp_path):
+    for k in range(3):
+        (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old")
+    (tmp_path / "other_trial0.mcap").write_bytes(b"not ours")
+    p = _cli("run", str(PACIC), "--trials", "1", "--set", "scenario.duration_s=0.05", "--mcap",
+             "run.mcap", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["other_trial0.mcap", "run.mcap"]
 
 
 def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path, monkeypatch):
