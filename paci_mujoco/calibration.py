@@ -62,8 +62,17 @@ def load_calibration(path: str | Path | None = None) -> Calibration:
     _check_calibration(raw, path)
     if path.resolve() != CALIBRATION_FILE.resolve():
         base = load_calibration()
+        own_rig = raw.get("rig", {})
         raw = {**raw, **{t: {**getattr(base, t), **raw.get(t, {})}
                          for t in ("rig", "driver", "sensor", "nir_reflectance")}}
+        if "contact_damping_N_s_m" not in own_rig and any(
+                k in own_rig for k in ("contact_stiffness_N_m", "obstacle_mass_kg",
+                                       "plant_mass_kg")):
+            # the damping follows the new mechanics at the same damping ratio, as calibrate does
+            rig = {**dataclasses.asdict(RigParams()), **raw["rig"]}
+            raw["rig"]["contact_damping_N_s_m"] = contact_damping_N_s_m(
+                CONTACT_DAMPING_RATIO, rig["contact_stiffness_N_m"], rig["obstacle_mass_kg"],
+                rig["plant_mass_kg"])
     cal = Calibration(rig=raw.get("rig", {}), driver=raw.get("driver", {}),
                       sensor=raw.get("sensor", {}),
                       nir_reflectance=raw.get("nir_reflectance", {}),

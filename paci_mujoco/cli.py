@@ -106,8 +106,11 @@ def cmd_run(a) -> int:
     writer = None  # several trials' logs: written by a second process while the next one runs
     if logs is not None and trials > 1 and recordings is None and not a.viewer:
         from paci_mujoco.record.log_writer import BackgroundLogWriter
+        from paci_mujoco.record.mcap_log import write_mcap
 
-        writer = BackgroundLogWriter.start_if_safe()
+        writer = BackgroundLogWriter.start_if_safe(
+            write_here=lambda tmp, r, att: write_mcap(tmp, r, attachments=att),
+            name_of=logs.name_of)
     out = []
     try:
         for k in range(trials):
@@ -156,17 +159,19 @@ def cmd_run(a) -> int:
         if writer is not None:
             writer.wait()  # the last trials' logs; an error in one is raised here
     except BaseException as e:
-        if recordings is not None:
-            with contextlib.suppress(Exception):
-                recordings.abort()
-        if writer is not None:  # the finished trials' logs in flight: whole, then incomplete
-            with contextlib.suppress(BaseException):
-                writer.wait()
-        if logs is not None:
-            paths = logs.abandon()
-            if paths:  # said on the error's own line (main prints it)
-                e.paci_note = ("the run did not finish; its logs so far are kept as "
-                               + ", ".join(map(str, paths)))
+        with _signals_deferred():  # a second Ctrl-C must not cut the cleanup short
+            if recordings is not None:
+                with contextlib.suppress(Exception):
+                    recordings.abort()
+            if writer is not None:  # the finished trials' logs in flight: whole, then kept
+                with contextlib.suppress(Exception):
+                    writer.finish()
+                writer = None
+            if logs is not None:
+                paths = logs.abandon()
+                if paths:  # said on the error's own line (main prints it)
+                    e.paci_note = ("the run did not finish; its logs so far are kept as "
+                                   + ", ".join(map(str, paths)))
         raise
     finally:
         if writer is not None:
@@ -602,6 +607,22 @@ def _raise_interrupted(signum, _frame):
     raise Interrupted(signum)
 
 
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT, SIGTERM and SIGHUP are ignored while a run that is already ending cleans up
+    (its logs moved to their incomplete names); the run then ends with the first one's status."""
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError, OSError):  # not the main thread: leave them
+            previous[sig] = signal.signal(sig, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            with contextlib.suppress(ValueError, OSError, TypeError):
+                signal.signal(sig, handler)
+
+
 def _install_signal_handlers() -> dict:
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -614,6 +635,7 @@ def main(argv: list[str] | None = None) -> int:
     """Exit status: 0 done, 1 the run failed (e.g. its physics diverged), 2 bad input,
     128 + N killed by signal N (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP)."""
     from paci_mujoco.divergence import Diverged
+    from paci_mujoco.record.log_writer import LogWriteError
     from paci_mujoco.threads import single_threaded_blas
 
     single_threaded_blas()
@@ -643,6 +665,9 @@ def main(argv: list[str] | None = None) -> int:
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except LogWriteError as e:  # a full disk, a vanished folder: one line, the logs kept said
+        print(f"paci-mujoco: {_one_line(e)}{_note(e)}", file=sys.stderr)
+        return 1
     finally:
         for sig, handler in previous.items():
             with contextlib.suppress(ValueError, OSError, TypeError):

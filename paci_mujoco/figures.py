@@ -9,6 +9,7 @@ imported only where a figure is drawn.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import signal
 import traceback
@@ -144,12 +145,16 @@ def trial_figures(out_dir: Path, summary: dict, traces: dict) -> list[Path]:
 class FigureProcess:
     """Draws the report's figures in a second process, overlapping the trials.
 
-    Started (``with FigureProcess(out_dir) as figs:``) before the trials: the child imports
-    matplotlib and draws :func:`static_figures` at once. ``figs.finish(summary, outcomes)`` sends
-    the traces, waits for :func:`trial_figures` and returns every path, in the order of
-    :func:`make_figures`. An error in the child is raised here; leaving the block early (an
-    error, Ctrl-C) terminates the child. The child is spawned, not forked, and the parent
-    keeps no helper thread, so trial workers forked later start from a clean process.
+    Started (``with FigureProcess(out_dir) as figs:``) before the trials: a forked child
+    imports matplotlib and draws :func:`static_figures` at once. ``figs.finish(summary,
+    outcomes)`` sends the traces, waits for :func:`trial_figures` and returns every path, in
+    the order of :func:`make_figures`. Leaving the block early (an error, Ctrl-C) kills the
+    child; the staging folder it drew into is removed by the caller.
+
+    The child is only an optimisation: where it cannot run (not Linux, another thread running,
+    a daemonic `multiprocessing` worker) or where it fails or dies, the figures are drawn here,
+    so an error in a figure is raised as itself. The parent keeps no helper thread, so trial
+    workers forked later start from a clean process; the child ends when its parent is gone.
     """
 
     def __init__(self, out_dir: Path) -> None:
@@ -158,50 +163,62 @@ class FigureProcess:
         self._conn = None
 
     def __enter__(self) -> FigureProcess:
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_figure_server, args=(child, str(self.out_dir)),
-                                 name="paci-mujoco-figures", daemon=True)
-        self._proc.start()
-        child.close()
+        import os
+        import sys
+        import threading
+
+        if (sys.platform.startswith("linux") and threading.active_count() == 1
+                and not multiprocessing.current_process().daemon):
+            ctx = multiprocessing.get_context("fork")
+            self._conn, child = ctx.Pipe()
+            self._proc = ctx.Process(target=_figure_server,
+                                     args=(child, self._conn, str(self.out_dir), os.getpid()),
+                                     name="paci-mujoco-figures", daemon=True)
+            self._proc.start()
+            child.close()
         return self
 
     def finish(self, summary: dict, outcomes: dict) -> list[Path]:
-        self._conn.send((summary, traces_of(outcomes)))
-        try:
-            status, value = self._conn.recv()
-        except EOFError:
-            raise RuntimeError(f"the figure process ended with exit code "
-                               f"{self._proc.exitcode} before writing the figures") from None
-        if status != "ok":
-            raise RuntimeError(f"drawing the figures failed in the figure process:\n{value}")
-        return [Path(v) for v in value]
+        if self._proc is not None:
+            try:
+                self._conn.send((summary, traces_of(outcomes)))
+                status, value = self._conn.recv()
+            except (EOFError, OSError):  # the child died: draw here
+                status, value = "died", None
+            if status == "ok":
+                return [Path(v) for v in value]
+        # no child, or it failed or died: draw here (an error is then raised as itself)
+        return make_figures(self.out_dir, summary, outcomes)
 
     def __exit__(self, *exc) -> None:
         if self._conn is not None:
             self._conn.close()
         if self._proc is not None:
             if exc[0] is not None and self._proc.is_alive():
-                self._proc.terminate()
+                self._proc.kill()  # it ignores the signals its parent handles
             self._proc.join(timeout=30)
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join()
 
 
-def _figure_server(conn, out_dir: str) -> None:
+def _figure_server(conn, parent_end, out_dir: str, parent_pid: int) -> None:
     """The child of :class:`FigureProcess`: the static figures now, the others on request."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends us
-    from paci_mujoco.threads import single_threaded_blas
+    import os
 
-    single_threaded_blas()
+    parent_end.close()  # the fork copied it: without this, the parent's close is no EOF here
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)  # the parent handles them and ends us
     try:
         static, error = static_figures(Path(out_dir)), None
     except Exception:
         static, error = [], traceback.format_exc()
     try:
+        while not conn.poll(1.0):
+            if os.getppid() != parent_pid:
+                return  # the parent is gone (killed): nobody waits for these figures
         summary, traces = conn.recv()
-    except EOFError:
+    except (EOFError, OSError):
         return  # the parent gave up (an error or an interrupt): nothing more to draw
     if error is None:
         try:
@@ -210,4 +227,5 @@ def _figure_server(conn, out_dir: str) -> None:
             return
         except Exception:
             error = traceback.format_exc()
-    conn.send(("error", error))
+    with contextlib.suppress(OSError):
+        conn.send(("error", error))

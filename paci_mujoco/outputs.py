@@ -149,6 +149,13 @@ class RunLogs:
         p = self.target
         return p if self.n == 1 else p.with_name(f"{p.stem}_trial{k}{p.suffix}")
 
+    def name_of(self, tmp: str | os.PathLike) -> str:
+        """The final name of the log whose temporary path is `tmp` (for messages)."""
+        for k, t in self._tmp.items():
+            if str(t) == str(tmp):
+                return str(self.final_path(k))
+        return str(tmp)
+
     def write(self, k: int, writer: Callable[[Path], object]) -> None:
         """`writer(tmp_path)` writes trial `k`'s log to a temporary path (atomically itself)."""
         tmp = self._tmp.get(k)
@@ -174,8 +181,8 @@ class RunLogs:
             dest = self.final_path(k)
             os.replace(self._tmp.pop(k), dest)
             written.append(dest)
-        for q in stale:  # an earlier run's set (X_trialK for a one-trial run: all of them)
-            if q not in written:
+        for q in stale:  # a one-trial run leaves X_trialK alone: they may be the user's own
+            if q not in written and (self.n > 1 or q.name.endswith(".incomplete" + q.suffix)):
                 with contextlib.suppress(FileNotFoundError):
                     q.unlink()
         _fsync_dir(self.target.parent)

@@ -51,11 +51,39 @@ def test_the_figure_process_writes_the_figures_drawn_here(tmp_path, quick_outcom
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_an_error_in_the_figure_process_is_raised_with_its_traceback(tmp_path):
+def test_an_error_in_a_figure_is_raised_as_itself(tmp_path):
+    """The child fails; the figures are drawn again here, where the error is raised."""
     with FigureProcess(tmp_path) as figs:
-        with pytest.raises(RuntimeError, match="figure process") as e:
+        with pytest.raises(TypeError):
             figs.finish({"reduction_effect_pct": {"white": 12.0}}, {})
-    assert "Traceback" in str(e.value) and "TypeError" in str(e.value)
+
+
+def test_a_killed_figure_process_costs_no_figure(tmp_path, quick_outcomes):
+    summary, outcomes = quick_outcomes
+    with FigureProcess(tmp_path) as figs:
+        assert figs._proc is not None  # Linux, one thread: the child runs
+        figs._proc.kill()
+        figs._proc.join()
+        drawn = figs.finish(summary, outcomes)
+    assert len(drawn) == 6 and all(p.stat().st_size > 10_000 for p in drawn)
+
+
+def test_in_a_daemonic_worker_the_figures_are_drawn_in_place(tmp_path, quick_outcomes):
+    """A daemonic multiprocessing worker may not have children: no child, same figures."""
+    import multiprocessing
+
+    summary, outcomes = quick_outcomes
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        names = pool.apply(_draw_in_worker, (str(tmp_path), summary, outcomes))
+    (tmp_path / "here").mkdir()
+    assert names == [p.name for p in make_figures(tmp_path / "here", summary, outcomes)]
+
+
+def _draw_in_worker(out_dir, summary, outcomes):
+    with FigureProcess(Path(out_dir)) as figs:
+        assert figs._proc is None
+        return [p.name for p in figs.finish(summary, outcomes)]
 
 
 def test_leaving_early_ends_the_figure_process(tmp_path):

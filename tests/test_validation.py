@@ -152,14 +152,20 @@ def test_a_file_that_is_no_calibration_is_refused_naming_it(tmp_path, name):
 
 def test_a_partial_calibration_file_is_read_over_the_packaged_one(tmp_path):
     """A key the file leaves out keeps the package's calibrated value: a file holding only the
-    mass runs exactly as the packaged file with only that value changed."""
+    mass runs exactly as the packaged file with the mass changed and the damping following it
+    (c = 2 zeta sqrt(k mu), zeta = 0.04, mu the tables' reduced mass)."""
+    import math
+
     from paci_mujoco.calibration import CALIBRATION_FILE
 
     (tmp_path / "part.toml").write_text("[rig]\nobstacle_mass_kg = 0.3\n")
     full = CALIBRATION_FILE.read_text()
-    assert "obstacle_mass_kg = 0.324991\n" in full
-    (tmp_path / "full.toml").write_text(full.replace("obstacle_mass_kg = 0.324991\n",
-                                                     "obstacle_mass_kg = 0.3\n"))
+    assert "obstacle_mass_kg = 0.324991\n" in full and "contact_damping_N_s_m = 3.5371\n" in full
+    mu = 0.3 * 0.5 / (0.3 + 0.5)
+    c = 2.0 * 0.04 * math.sqrt(9924.85 * mu)
+    (tmp_path / "full.toml").write_text(
+        full.replace("obstacle_mass_kg = 0.324991\n", "obstacle_mass_kg = 0.3\n")
+        .replace("contact_damping_N_s_m = 3.5371\n", f"contact_damping_N_s_m = {c!r}\n"))
     runs = [json.loads(_cli("run", "table3_position_mode", "--trials", "1", "--json",
                             "--calibration", name, cwd=tmp_path).stdout)["trials"]
             for name in ("part.toml", "full.toml")]
@@ -260,14 +266,17 @@ def test_a_multi_trial_run_replaces_an_earlier_set_and_prints_every_path(tmp_pat
     assert "wrote run_trial0.mcap, run_trial1.mcap" in p.stdout
 
 
-def test_a_one_trial_run_replaces_an_earlier_multi_trial_set(tmp_path):
+def test_a_one_trial_run_leaves_files_named_like_trials_alone(tmp_path):
+    """X_trialK.mcap may be the user's own (an earlier `--mcap X_trial3.mcap`): only a run of
+    several trials, which writes such names itself, replaces that set."""
     for k in range(3):
         (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old")
-    (tmp_path / "other_trial0.mcap").write_bytes(b"not ours")
+    (tmp_path / "run.incomplete.mcap").write_bytes(b"an earlier interrupted run")
     p = _cli("run", str(PACIC), "--trials", "1", "--set", "scenario.duration_s=0.05", "--mcap",
              "run.mcap", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert sorted(q.name for q in tmp_path.iterdir()) == ["other_trial0.mcap", "run.mcap"]
+    assert sorted(q.name for q in tmp_path.iterdir()) == [
+        "run.mcap", "run_trial0.mcap", "run_trial1.mcap", "run_trial2.mcap"]
 
 
 def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path, monkeypatch):

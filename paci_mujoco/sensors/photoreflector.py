@@ -257,8 +257,9 @@ def _store_table(key: str, table: GapTable) -> None:
                 os.unlink(tmp)
 
 
-# Rays gathered before the return model is evaluated over them (bounds the table's memory:
-# about 100 bytes per ray, so some 25 MB, whatever n_rays is).
+# Rays gathered before the return model is evaluated over them, which bounds the table's
+# memory: some 45 MB at the peak with the defaults (about 180 bytes per ray); a block is never
+# less than one gap, whose 3 n_rays rays are few at any allowed n_rays.
 _TABLE_CHUNK_RAYS = 250_000
 
 
