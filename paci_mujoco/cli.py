@@ -106,11 +106,9 @@ def cmd_run(a) -> int:
     writer = None  # several trials' logs: written by a second process while the next one runs
     if logs is not None and trials > 1 and recordings is None and not a.viewer:
         from paci_mujoco.record.log_writer import BackgroundLogWriter
-        from paci_mujoco.record.mcap_log import write_mcap
 
-        writer = BackgroundLogWriter.start_if_safe(
-            write_here=lambda tmp, r, att: write_mcap(tmp, r, attachments=att),
-            name_of=logs.name_of)
+        writer = BackgroundLogWriter.start_if_safe(write_here=_write_mcap_here,
+                                                   name_of=logs.name_of)
     out = []
     try:
         for k in range(trials):
@@ -225,6 +223,13 @@ def _before_divergence(result, error: BaseException):
                        for k, v in result.rays.items()}
     result.meta["diverged_at_s"] = t
     return result
+
+
+def _write_mcap_here(path, result, attachments) -> None:
+    """A log the writer process could not take (it died), written in this process."""
+    from paci_mujoco.record.mcap_log import write_mcap  # imported only then: 0.1 s
+
+    write_mcap(path, result, attachments=attachments)
 
 
 def _write_log(logs, k: int, result, sc) -> None:

@@ -216,11 +216,25 @@ class _Record:
 
 
 def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Indices of the concatenation of the ranges [start, start + length)."""
+    """Indices of the concatenation of the ranges [start, start + length).
+
+    One array of the output's length, as the running sum of steps: 1 inside a range, the jump
+    to its start at the first index of each range. int32 where the indices fit (half the
+    memory the first write of a process must fault in)."""
+    starts = np.asarray(starts, np.int64)
     lengths = np.asarray(lengths, np.int64)
+    keep = lengths > 0
+    starts, lengths = starts[keep], lengths[keep]
     total = int(lengths.sum())
-    offs = np.cumsum(lengths) - lengths
-    return np.repeat(np.asarray(starts, np.int64) - offs, lengths) + np.arange(total)
+    if total == 0:
+        return np.zeros(0, np.intp)
+    fits = int(starts.max()) + int(lengths.max()) < 2**31 and total < 2**31
+    steps = np.ones(total, np.int32 if fits else np.int64)
+    begin = np.cumsum(lengths) - lengths  # where each range begins in the output
+    prev_end = np.concatenate(([0], (starts + lengths)[:-1]))
+    steps[begin] = starts - prev_end + 1
+    steps[0] = starts[0]
+    return np.cumsum(steps, dtype=steps.dtype, out=steps)
 
 
 def _message_headers(channel: np.ndarray, ns: np.ndarray, length: np.ndarray) -> np.ndarray:
