@@ -99,27 +99,33 @@ def test_a_signal_during_the_trials_keeps_the_old_report_and_ends_the_child(tmp_
     out.mkdir()
     (out / "report.md").write_text("an earlier report")
     pidfile = tmp_path / "child.pid"
+    started = tmp_path / "trial_started"
     code = ("import pathlib, sys\n"
-            "from paci_mujoco import cli, figures, experiments\n"
+            "from paci_mujoco import cli, figures, sim\n"
             "enter = figures.FigureProcess.__enter__\n"
             "def entered(self):\n"
             "    r = enter(self)\n"
             f"    pathlib.Path({str(pidfile)!r}).write_text(str(self._proc.pid))\n"
             "    return r\n"
             "figures.FigureProcess.__enter__ = entered\n"
+            "start = sim.Simulation.start\n"
+            "def begun(self):\n"
+            "    start(self)\n"
+            f"    pathlib.Path({str(started)!r}).touch()\n"
+            "sim.Simulation.start = begun\n"
             "sys.exit(cli.main(sys.argv[1:]))\n")
     p = subprocess.Popen([sys.executable, "-c", code, "reproduce", "--quick", "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
-    while not pidfile.exists() and p.poll() is None and time.monotonic() - t0 < 60:
-        time.sleep(0.02)
-    time.sleep(0.2)
+    while not started.exists() and p.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.01)  # the first trial is simulating: 14 more follow
+    assert p.poll() is None, p.communicate()
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143, err
     assert err.strip().splitlines()[-1].startswith("paci-mujoco: interrupted"), err
     assert (out / "report.md").read_text() == "an earlier report"
-    assert sorted(os.listdir(tmp_path)) == ["child.pid", "out"]  # no staging folder left
+    assert sorted(os.listdir(tmp_path)) == ["child.pid", "out", "trial_started"]  # no staging
     pid = int(pidfile.read_text())
     t0 = time.monotonic()
     while _alive(pid) and time.monotonic() - t0 < 30:
