@@ -50,7 +50,6 @@ def _finite_or_none(x):
 
 def json_line(doc) -> str:
     """`doc` as one line of JSON with every non-finite number as null (JSON has no NaN)."""
-
     def clean(v):
         if isinstance(v, float):
             return _finite_or_none(v)

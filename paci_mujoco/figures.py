@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import os
 import signal
+import sys
+import threading
 import traceback
 from pathlib import Path
 
@@ -163,10 +166,6 @@ class FigureProcess:
         self._conn = None
 
     def __enter__(self) -> FigureProcess:
-        import os
-        import sys
-        import threading
-
         if (sys.platform.startswith("linux") and threading.active_count() == 1
                 and not multiprocessing.current_process().daemon):
             ctx = multiprocessing.get_context("fork")
@@ -204,8 +203,6 @@ class FigureProcess:
 
 def _figure_server(conn, parent_end, out_dir: str, parent_pid: int) -> None:
     """The child of :class:`FigureProcess`: the static figures now, the others on request."""
-    import os
-
     parent_end.close()  # the fork copied it: without this, the parent's close is no EOF here
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the parent handles them and ends us

@@ -102,19 +102,26 @@ def _start_in_worker():
     return BackgroundLogWriter.start_if_safe(write_here=print) is None
 
 
-@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_a_signal_mid_run_keeps_every_finished_trial_whole(tmp_path, sig, rc):
-    """Signalled during trial 2 of 4: trials 0 and 1 (written by the second process) and the
-    cut trial 2 are kept as incomplete logs, each readable; no temporary file; the child ends.
-    SIGINT goes to the whole process group, as Ctrl-C does."""
-    code = ("import pathlib, sys\n"
+def _run_script(tmp_path, before: str = "") -> str:
+    """A `python -c` program running the CLI, with `before` first and each trial's start
+    marked by a file started/<trial>."""
+    return ("import os, pathlib, sys, time\n"
             "from paci_mujoco import cli, sim\n"
+            + before +
             "start = sim.Simulation.start\n"
             "def started(self):\n"
             "    start(self)\n"
             f"    pathlib.Path({str(tmp_path / 'started')!r}, str(self.trial)).touch()\n"
             "sim.Simulation.start = started\n"
             "sys.exit(cli.main(sys.argv[1:]))\n")
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_mid_run_keeps_every_finished_trial_whole(tmp_path, sig, rc):
+    """Signalled during trial 2 of 4: trials 0 and 1 (written by the second process) and the
+    cut trial 2 are kept as incomplete logs, each readable; no temporary file; the child ends.
+    SIGINT goes to the whole process group, as Ctrl-C does."""
+    code = _run_script(tmp_path)
     (tmp_path / "started").mkdir()
     p = subprocess.Popen([sys.executable, "-c", code, "run", str(PACIC), "--trials", "4",
                           "--set", "scenario.duration_s=5", "--mcap", "run.mcap"],
@@ -146,21 +153,13 @@ def test_a_second_signal_does_not_cut_the_cleanup_short(tmp_path):
     """The writer process is slow (1.5 s per log); SIGTERM during trial 2, and again 1 s later
     while the run waits for the writes in flight: every finished trial is still kept whole, and
     no temporary file stays behind."""
-    code = ("import os, pathlib, sys, time\n"
-            "from paci_mujoco import cli, sim\n"
-            "from paci_mujoco.record import mcap_log\n"
-            "write, parent = mcap_log.write_mcap, os.getpid()\n"
-            "def slow(*a, **k):  # in the writer process only\n"
-            "    if os.getpid() != parent:\n"
-            "        time.sleep(1.5)\n"
-            "    return write(*a, **k)\n"
-            "mcap_log.write_mcap = slow\n"
-            "start = sim.Simulation.start\n"
-            "def started(self):\n"
-            "    start(self)\n"
-            f"    pathlib.Path({str(tmp_path / 'started')!r}, str(self.trial)).touch()\n"
-            "sim.Simulation.start = started\n"
-            "sys.exit(cli.main(sys.argv[1:]))\n")
+    code = _run_script(tmp_path, "from paci_mujoco.record import mcap_log\n"
+                       "write, parent = mcap_log.write_mcap, os.getpid()\n"
+                       "def slow(*a, **k):  # in the writer process only\n"
+                       "    if os.getpid() != parent:\n"
+                       "        time.sleep(1.5)\n"
+                       "    return write(*a, **k)\n"
+                       "mcap_log.write_mcap = slow\n")
     (tmp_path / "started").mkdir()
     p = subprocess.Popen([sys.executable, "-c", code, "run", str(PACIC), "--trials", "4",
                           "--set", "scenario.duration_s=0.3", "--mcap", "run.mcap"],
