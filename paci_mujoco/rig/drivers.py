@@ -159,7 +159,13 @@ class MotorDriver:
         model.actuator_dynprm[a, 0] = max(self.table_gains.tau_tf_s, 1e-9)
         for act in (self.servo, self.motor):
             model.actuator_forcerange[act] = (-gains.force_limit_N, gains.force_limit_N)
-        self._ctrl = data.ctrl  # a view: written every tick without re-wrapping
+        self._ctrl = data.ctrl  # views: written every tick without re-wrapping
+        self._act_v = data.act
+        self._dynprm = model.actuator_dynprm[self.servo]
+        self._inv_ti = self.table_gains.inv_ti_1_s()
+        self._kv_inv_ti = self.kv * self._inv_ti
+        self._ff = self.table_gains.ff
+        self._slew = None  # the slew limit last written (velocity mode)
         self.mode = DriverMode.FORCE
         self.command = 0.0
         self._x0 = 0.0
@@ -171,7 +177,8 @@ class MotorDriver:
     def _gains(self, kp: float, ki: float, kd: float, slew: float) -> None:
         g = self.model.actuator_gainprm[self.servo]
         g[4], g[5], g[6] = kp, max(ki, _TINY_KI), kd
-        self.model.actuator_dynprm[self.servo, 7] = slew
+        self._dynprm[7] = slew
+        self._slew = slew
 
     def set_mode(self, mode: DriverMode) -> None:
         d, tg, act = self.data, self.table_gains, self._act
@@ -195,21 +202,24 @@ class MotorDriver:
 
     def apply(self, value: float, dt_s: float) -> None:
         """Hold `value` (m, m/s or N by mode) until the next tick."""
-        ctrl, c, tg = self._ctrl, self._c, self.table_gains
+        ctrl, c = self._ctrl, self._c
         self.command = value
-        if self.mode == DriverMode.FORCE:
+        mode = self.mode
+        if mode is DriverMode.FORCE:
             ctrl[self._cm] = value
-        elif self.mode == DriverMode.POSITION:
+        elif mode is DriverMode.POSITION:
             prev = value if self._ref_prev is None else self._ref_prev
-            v_ff = tg.ff * (value - prev) / dt_s
+            v_ff = self._ff * (value - prev) / dt_s
             self._ff_sum += v_ff * dt_s
             self._ref_prev = value
             ctrl[c] = value
             ctrl[c + 1] = v_ff
-            ctrl[c + 2] = self.kv * tg.inv_ti_1_s() * (self._ff_sum - (value - self._x0))
+            ctrl[c + 2] = self._kv_inv_ti * (self._ff_sum - (value - self._x0))
         else:
-            s = float(self.data.act[self._act + _ACT_SLEW])
-            self.model.actuator_dynprm[self.servo, 7] = max(abs(value), _MIN_SLEW_M_S)
+            s = float(self._act_v[self._act + _ACT_SLEW])
+            slew = max(abs(value), _MIN_SLEW_M_S)
+            if slew != self._slew:
+                self._dynprm[7] = self._slew = slew
             ctrl[c] = s + value * dt_s  # reached at the next tick: s ramps at v_ref
             ctrl[c + 1] = value
             ctrl[c + 2] = 0.0

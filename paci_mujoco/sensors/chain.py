@@ -506,21 +506,24 @@ class SignalChain:
             bound = (abs(max_obj_V) + abs(off) + abs(dark_V) + float(np.max(np.abs(pool)))) \
                 * q_inv * (1.0 + 1e-9) + 1.0
             clip = not bound < q_max
-        pool_id = [id(noise._pool)] if noise is not None else None
+        pool = noise._pool if noise is not None else None
+        pool_end = pool.shape[0] - n if noise is not None else 0
 
         def kernel(obj, raw, meas, filt) -> float:
-            nonlocal clip
+            nonlocal clip, pool, pool_end
             add(obj, off, out=raw)  # the optical output: object + plate
             add(raw, dark_V, out=x)  # DarkCurrent
             if noise is not None:  # AdditiveNoise
                 j = noise._next
-                if j + n > noise._pool.shape[0]:
-                    noise.reserve(n)
-                    j = noise._next
-                if id(noise._pool) != pool_id[0]:  # drawn anew: the clipping bound is void
-                    pool_id[0] = id(noise._pool)
-                    clip = q_max is not None
-                add(noise._pool[j:j + n], x, out=x)
+                if j > pool_end or noise._pool is not pool:
+                    if j + n > noise._pool.shape[0]:
+                        noise.reserve(n)
+                        j = noise._next
+                    if noise._pool is not pool:  # drawn anew: the clipping bound is void
+                        clip = q_max is not None
+                    pool = noise._pool
+                    pool_end = pool.shape[0] - n
+                add(pool[j:j + n], x, out=x)
                 noise._next = j + n
             if q_lsb is not None:  # Quantizer
                 mul(x, q_inv, out=x)

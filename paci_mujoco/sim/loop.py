@@ -12,6 +12,14 @@ is `mj_step` split at the control callback (the same operations in the same orde
 is the control callback's loop without MuJoCo's process-global callback: a simulation owns no
 global state, and any number of them may exist, step in alternation or run in threads.
 
+The split costs a Python call and a cache's worth of work per tick. Where the model's only
+position- and velocity-stage sensors are joint sensors (the rig's; `_joint_sensor_columns`),
+the tick runs before the state's `mj_step` instead: its sensor row is `sensordata` with the
+joint columns taken from qpos and qvel, exactly what `mj_step1` would have written there, and
+`mj_step` then does what `mj_step1` + `mj_step2` do. The values are the same, bit for bit
+(tests/test_sim_api.py against the reference loop). The ray log, which needs the state's
+kinematics, runs `mj_kinematics` first on the ticks it casts.
+
 `reference_loop=True` runs the plain form, the oracle the history loop is tested against:
 MuJoCo's control callback at every step (inside `mj_step`), which copies the sensor row and
 runs the tick every `steps_per_tick`-th call: the same arrays, bit for bit. MuJoCo has one
@@ -100,6 +108,32 @@ def control_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None]) 
         yield
     finally:
         mujoco.set_mjcb_control(previous)
+
+
+def _joint_sensor_columns(m: mujoco.MjModel) -> tuple[tuple[int, bool, int], ...] | None:
+    """(column, is velocity, qpos or qvel address) of each joint position and velocity sensor,
+    when every other sensor is an acceleration-stage one; else None.
+
+    With such a model the tick needs no `mj_step1` before it: the state's position and
+    velocity sensors are exact copies of qpos and qvel (jointpos and jointvel without noise or
+    cutoff), and the acceleration-stage sensors still hold the previous step's values, as they
+    do after `mj_step1`. The tick then runs before the state's `mj_step`, which does what
+    `mj_step1` + `mj_step2` do, in the same order (MuJoCo's own split), so every value is the
+    same, bit for bit, and a Python call less per tick."""
+    out = []
+    for sid in range(m.nsensor):
+        typ, stage = int(m.sensor_type[sid]), int(m.sensor_needstage[sid])
+        if stage == int(mujoco.mjtStage.mjSTAGE_ACC):
+            continue
+        if typ not in (int(mujoco.mjtSensor.mjSENS_JOINTPOS), int(mujoco.mjtSensor.mjSENS_JOINTVEL)) \
+                or float(m.sensor_cutoff[sid]) != 0.0 or int(m.sensor_dim[sid]) != 1 \
+                or np.any(m.sensor_delay[sid] != 0) or np.any(m.sensor_interval[sid] != 0):
+            return None
+        jid = int(m.sensor_objid[sid])
+        vel = typ == int(mujoco.mjtSensor.mjSENS_JOINTVEL)
+        adr = int(m.jnt_dofadr[jid]) if vel else int(m.jnt_qposadr[jid])
+        out.append((int(m.sensor_adr[sid]), vel, adr))
+    return tuple(out)
 
 
 class _CallbackDispatch:
@@ -347,6 +381,8 @@ class Simulation:
     def _init_history_loop(self) -> None:
         m, d = self.rig.model, self.rig.data
         self._sd = d.sensordata  # views of MjData's buffers, taken once
+        self._joint_cols = _joint_sensor_columns(m)
+        self._qpos, self._qvel = d.qpos, d.qvel
         self._hist = d.history
         self._hist_n = int(m.sensor_history[0, 0])
         self._hist_cursor = int(m.sensor_historyadr[0]) + 1
@@ -423,7 +459,17 @@ class Simulation:
         i = k * spt
         rows = self._rows
         sd = self._sd
-        rows[i] = sd
+        if self._joint_cols is not None:
+            # No `mj_step1` ran (module doc): the positions and velocities of this state are
+            # qpos and qvel, which the joint sensors copy; the rest still holds step i-1's.
+            r = rows[i]
+            r[:] = sd
+            q, v = self._qpos, self._qvel
+            for col, vel, adr in self._joint_cols:
+                r[col] = v[adr] if vel else q[adr]
+            sd = r
+        else:
+            rows[i] = sd
         kernel = self._kernel
         if k and kernel is not None:
             gap = np.dot(rows[i - spt + 1:i + 1], self._gap_w)
@@ -479,6 +525,8 @@ class Simulation:
         self._pending.append(rec)
         k = self._k
         if self.rays_every and k % self.rays_every == 0:
+            if self._joint_cols is not None:  # the rays need this state's kinematics, which
+                mujoco.mj_kinematics(self.rig.model, self.rig.data)  # mj_step recomputes
             self._ray_log.append((obs.t_s, self.pr.cast()))
         self._k = k + 1
 
@@ -658,7 +706,8 @@ class Simulation:
             raise RuntimeError("Simulation.begin_tick(): every tick has run; call finish()")
         with _WARNINGS.capturing(self._guard):
             try:
-                mujoco.mj_step1(self.rig.model, self.rig.data)
+                if self._joint_cols is None:
+                    mujoco.mj_step1(self.rig.model, self.rig.data)
             except BaseException:
                 self._state = "failed"
                 raise
@@ -688,9 +737,12 @@ class Simulation:
                 except BaseException:
                     self._fail_in_tick(i)
                     raise
-                mujoco.mj_step2(m, d)
-                if count > 1:
-                    mujoco.mj_step(m, d, nstep=count - 1)
+                if self._joint_cols is None:
+                    mujoco.mj_step2(m, d)
+                    if count > 1:
+                        mujoco.mj_step(m, d, nstep=count - 1)
+                else:
+                    mujoco.mj_step(m, d, nstep=count)
                 self._guard.tick(d, (i + count) * self.dt)
             except BaseException:
                 self._state = "failed"
@@ -708,7 +760,10 @@ class Simulation:
     def _fail_in_tick(self, i: int) -> None:
         """A tick raised between the halves of step i: the step completes with the commands
         of before (as MuJoCo's step went on after a failed callback), its row is kept."""
-        mujoco.mj_step2(self.rig.model, self.rig.data)
+        if self._joint_cols is None:
+            mujoco.mj_step2(self.rig.model, self.rig.data)
+        else:
+            mujoco.mj_step(self.rig.model, self.rig.data)
         self._copy_history(i, 1)
         self._i = i + 1
         self._state = "failed"
@@ -753,19 +808,24 @@ class Simulation:
         guard_tick, dt, half_dt = self._guard.tick, self.dt, 0.5 * self.dt
         hist, index, rows = self._hist, self._history_index, self._rows
         first = self._ticks_done
+        split = self._joint_cols is None
         try:
             for k in range(first, stop):
                 i = k * spt
                 count = min(spt, n_steps - i)
-                step1(m, d)
+                if split:
+                    step1(m, d)
                 try:
                     act(sense())
                 except BaseException:
                     self._fail_in_tick(i)
                     raise
-                step2(m, d)
-                if count > 1:
-                    step(m, d, nstep=count - 1)
+                if split:
+                    step2(m, d)
+                    if count > 1:
+                        step(m, d, nstep=count - 1)
+                else:
+                    step(m, d, nstep=count)
                 t_end = (i + count) * dt
                 if abs(d.time - t_end) > half_dt:  # the guard's own test (DivergenceGuard.tick)
                     guard_tick(d, t_end)
