@@ -248,17 +248,18 @@ def test_streaming_and_ray_logging_give_the_same_run_on_both_loops():
 
 def test_the_history_loop_calls_python_once_per_tick():
     """The tick runs once per 1 kHz tick, not at every 10 kHz step, and no control callback is
-    installed for it (it runs between mj_step1 and mj_step2)."""
+    installed for it (it runs before the state's mj_step; the virtual force is updated once in
+    each tick)."""
     sim = Simulation(_sc("situation_c.toml"))
     calls = []
-    original = sim._tick_sense
+    original = sim.vf.update
 
-    def counting():
+    def counting(xi):
         calls.append(sim.rig.data.time)
         assert mujoco.get_mjcb_control() is None
-        return original()
+        return original(xi)
 
-    sim._tick_sense = counting
+    sim.vf.update = counting
     sim.run()
     assert len(calls) == sim.n_ticks
     np.testing.assert_allclose(np.diff(calls), sim.period, rtol=1e-9)

@@ -136,6 +136,25 @@ def _joint_sensor_columns(m: mujoco.MjModel) -> tuple[tuple[int, bool, int], ...
     return tuple(out)
 
 
+def _joint_copies(cols: tuple[tuple[int, bool, int], ...], d: mujoco.MjData) -> tuple:
+    """(destination index, source view) pairs that write the joint sensors' columns of a row
+    from qpos and qvel: `row[dst] = src` each; slices where the columns and the addresses are
+    evenly spaced (the rig's: one copy for the positions, one for the velocities)."""
+    out = []
+    for vel, buf in ((False, d.qpos), (True, d.qvel)):
+        pairs = sorted((c, a) for c, v, a in cols if v == vel)
+        if not pairs:
+            continue
+        cs, adrs = [c for c, _ in pairs], [a for _, a in pairs]
+        step = cs[1] - cs[0] if len(cs) > 1 else 1
+        if step > 0 and cs == list(range(cs[0], cs[-1] + 1, step)) and \
+                adrs == list(range(adrs[0], adrs[0] + len(adrs))):
+            out.append((slice(cs[0], cs[-1] + 1, step), buf[adrs[0]:adrs[0] + len(adrs)]))
+        else:
+            out += [(c, buf[a:a + 1]) for c, a in pairs]
+    return tuple(out)
+
+
 class _CallbackDispatch:
     """MuJoCo's one control callback, shared by the simulations of a process.
 
@@ -382,7 +401,7 @@ class Simulation:
         m, d = self.rig.model, self.rig.data
         self._sd = d.sensordata  # views of MjData's buffers, taken once
         self._joint_cols = _joint_sensor_columns(m)
-        self._qpos, self._qvel = d.qpos, d.qvel
+        self._joint_copy = _joint_copies(self._joint_cols, d) if self._joint_cols else ()
         self._hist = d.history
         self._hist_n = int(m.sensor_history[0, 0])
         self._hist_cursor = int(m.sensor_historyadr[0]) + 1
@@ -451,6 +470,71 @@ class Simulation:
         """The tick at step i = k spt, between `mj_step1` and `mj_step2` of step i."""
         self._tick_act(self._tick_sense())
 
+    def _make_fast_tick(self) -> Callable[[], None] | None:
+        """`_tick_act(_tick_sense())` as one closure over its objects, for the history loop's
+        common case (the tabulated sensor's kernel, the joint-sensor rows, a chain controller
+        or none with no part columns, no ray log); None where that case does not hold. The
+        same operations in the same order as the two methods, which it calls for the first
+        tick (the filter's state is made there)."""
+        if self._kernel is None or self._joint_cols is None or self.rays_every or (
+                self._chain_parts is None and self._n_part_cols):
+            return None
+        rows, sd, spt, s = self._rows, self._sd, self.spt, self.s
+        copies = self._joint_copy
+        kernel, law, gap_w, gap0 = self._kernel, self._law, self._gap_w, self._gap0
+        xi_raw, xi_meas, xi_filt = self.xi_raw, self.xi_meas, self.xi_filt
+        vf = self.vf
+        vf_update = vf.update
+        c = self.cols
+        fx, pq, pv = c.force_x, c.plant_q, c.plant_v
+        program, trajectory = self._obstacle_program, self.trajectory
+        dt, period = self.dt, self.period
+        ctl_step = self.controller.step
+        drv, obstacle_drv = self.plant_driver, self.obstacle_driver
+        pending = self._pending.append
+        parts = self._chain_parts or ()
+        dot = np.dot
+
+        def tick() -> None:
+            k = self._k
+            if not k:
+                self._tick_act(self._tick_sense())
+                return
+            i = k * spt
+            r = rows[i]
+            r[:] = sd
+            for dst, src in copies:
+                r[dst] = src
+            lo = i - spt + 1
+            gap = dot(rows[lo:i + 1], gap_w)
+            gap += gap0
+            xi = kernel(law(gap), xi_raw[lo:i + 1], xi_meas[lo:i + 1], xi_filt[lo:i + 1])
+            self._xi_done = i + 1
+            f_p = vf_update(xi)
+            t = i * dt
+            row = r.tolist()
+            compression = -row[fx]
+            program(compression, t)
+            x_d, v_d, a_d = trajectory(t)
+            contact = self.contact
+            obs = Observation(t, s * row[pq], s * row[pv], -compression, f_p, xi, x_d, v_d,
+                              a_d, contact)
+            self.observation = obs
+            self.f_p_N = f_p
+            cmd = ctl_step(obs, period)
+            mode = cmd.mode
+            if mode != drv.mode:
+                drv.set_mode(mode)
+            drv.apply(s * cmd.value, period)
+            rec = (t, xi, vf.xi_dot_over_xi_1_s, f_p, -compression, x_d, cmd.value, int(mode),
+                   int(obstacle_drv.mode), 1.0 if contact else 0.0)
+            for p in parts:
+                rec += (p.x, p.v, p.a)
+            pending(rec)
+            self._k = k + 1
+
+        return tick
+
     def _tick_sense(self) -> Observation:
         """The tick's sensing half: rows before i are in `_rows` (copied from the sensor history
         after the previous tick's steps); row i is `sensordata` now, whose force is still the
@@ -464,9 +548,8 @@ class Simulation:
             # qpos and qvel, which the joint sensors copy; the rest still holds step i-1's.
             r = rows[i]
             r[:] = sd
-            q, v = self._qpos, self._qvel
-            for col, vel, adr in self._joint_cols:
-                r[col] = v[adr] if vel else q[adr]
+            for dst, src in self._joint_copy:
+                r[dst] = src
             sd = r
         else:
             rows[i] = sd
@@ -805,6 +888,7 @@ class Simulation:
         m, d, spt, n_steps = self.rig.model, self.rig.data, self.spt, self.n_steps
         step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
         sense, act = self._tick_sense, self._tick_act
+        fast = self._make_fast_tick()
         guard_tick, dt, half_dt = self._guard.tick, self.dt, 0.5 * self.dt
         hist, index, rows = self._hist, self._history_index, self._rows
         first = self._ticks_done
@@ -816,7 +900,10 @@ class Simulation:
                 if split:
                     step1(m, d)
                 try:
-                    act(sense())
+                    if fast is not None:
+                        fast()
+                    else:
+                        act(sense())
                 except BaseException:
                     self._fail_in_tick(i)
                     raise
