@@ -1,20 +1,29 @@
-"""Train a residual policy on top of PACIC with Stable-Baselines3, and test it on a held-out grid.
+"""Train a policy on the Gymnasium env with Stable-Baselines3, and test it on a held-out grid.
 
     pip install -e '.[rl]'
-    python examples/train_sb3.py [--algo ppo|sac] [--steps 100000] [--seed 0] [--out docs/env]
+    python examples/train_sb3.py [--algo ppo|sac] [--steps 400000] [--seed 0] [--out docs/env]
 
-The env (docs/env/index.md) runs with ``action="residual"``: the action, in [-1, 1], is a
-correction of up to +-5 N added to the paper's f_p of the tick, so the zero action is PACIC
-exactly and learning starts from it. Training episodes are ``episodes="varied"``: the
-obstacle's speed, start gap, start time and paint are drawn per episode (seeded); two envs step
-in one process (SB3's ``DummyVecEnv``) and an ``EvalCallback`` scores the policy on its own env
+The env (docs/env/index.md) runs, by default, with ``action="residual"`` on a saturated f_p:
+the action, in [-1, 1], is a correction of up to +-10 N added to the paper's f_p clipped at
++-20 N (``fp_limit_N``). The paper's f_p has spikes of a few hundred N when the reading
+saturates at contact, which a bounded residual on f_p itself cannot take back; the zero action
+is PACIC with that saturation, and the grid reports it beside PACIC and the learnt policy, so
+that what the action space gives and what learning adds are told apart. ``--action force``
+makes the policy give the force itself; ``--fp-limit-N`` off (a negative value) is the
+residual on the paper's f_p, whose zero is PACIC exactly.
+
+Training episodes are ``episodes="varied"``: the obstacle's speed, start gap, start time and
+paint are drawn per episode (seeded). The reward is the env's: the largest force, 1 per N, and
+the largest retreat beyond ``--retreat-free-m`` (0.10 m), ``--retreat-weight`` (20) per m; a
+rail stop ends the episode with -20. Four envs step in one process (SB3's ``DummyVecEnv``;
+``--subproc`` puts them in processes) and an ``EvalCallback`` scores the policy on its own env
 in the same process.
 
-Afterwards the deterministic policy and PACIC (the zero action) run the held-out grid, whose
+Afterwards the deterministic policy, its zero action and PACIC run the held-out grid, whose
 points training never drew exactly (speeds 0.1-0.5 m/s, the eight paints, two start gaps, two
 start times), and Table III's White at G_p = 0.8 (the scenario's three trials, seeds 100-102,
 whose paper value is 3.81 N). Written to OUT: training.json (budget, curve, grid peaks, White),
-learning_curve.png and grid_peaks.png.
+learning_curve.png, grid_peaks.png and the policy.
 """
 
 from __future__ import annotations
@@ -38,12 +47,30 @@ GRID_SPEEDS_M_S = (0.1, 0.2, 0.3, 0.4, 0.5)
 GRID_GAPS_M = (0.055, 0.07)
 GRID_START_TIMES_S = (0.05, 0.25)
 WHITE_SEEDS = (100, 101, 102)  # table3_position_mode's three trials (seed 100 + trial)
-ENV_KW = {"action": "residual", "normalize": True}
+# PACIC itself: the residual action's zero is the paper's f_p exactly.
+PACIC_KW = {"action": "residual", "normalize": True}
 
 
-def make_train_env(randomize_rig: bool = False, retreat_weight: float = 1.0):
+def env_kw(action: str, limit_N: float, fp_limit_N: float | None = None) -> dict:
+    """The learnt policy's env options: a residual on f_p (saturated at fp_limit_N, if given),
+    or the force itself, in [-1, 1]."""
+    if action == "residual":
+        return {"action": action, "residual_limit_N": limit_N, "fp_limit_N": fp_limit_N,
+                "normalize": True}
+    return {"action": action, "action_limit_N": limit_N, "normalize": True}
+
+
+def _n(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def make_train_env(randomize_rig: bool = False, retreat_weight: float = 1.0,
+                   kw: dict | None = None, rail_penalty: float = 20.0,
+                   retreat_free_m: float = 0.0):
     return gym.make(penv.ENV_ID, episodes="varied", randomize_rig=randomize_rig,
-                    reward_weights=(1.0, retreat_weight), **ENV_KW)
+                    reward_weights=(1.0, retreat_weight), rail_penalty=rail_penalty,
+                    retreat_free_m=retreat_free_m,
+                    **(kw or PACIC_KW))
 
 
 def _episode(env, policy, seed, options=None) -> dict:
@@ -55,8 +82,8 @@ def _episode(env, policy, seed, options=None) -> dict:
                     "retreat_m": info["max_retreat_m"]}
 
 
-def grid(policy, paints, quick: bool = False) -> list[dict]:
-    env = gym.make(penv.ENV_ID, episodes="varied", **ENV_KW)
+def grid(policy, paints, kw: dict, quick: bool = False) -> list[dict]:
+    env = gym.make(penv.ENV_ID, episodes="varied", **kw)
     rows, seed = [], 10_000  # noise seeds of their own, too
     speeds, gaps, times = (GRID_SPEEDS_M_S, GRID_GAPS_M, GRID_START_TIMES_S) if not quick else \
         (GRID_SPEEDS_M_S[2:3], GRID_GAPS_M[1:], GRID_START_TIMES_S[:1])
@@ -72,29 +99,48 @@ def grid(policy, paints, quick: bool = False) -> list[dict]:
     return rows
 
 
-def white(policy, quick: bool = False) -> list[dict]:
-    env = gym.make(penv.ENV_ID, **ENV_KW)  # the scenario's own trial: Table III, White
+def white(policy, kw: dict, quick: bool = False) -> list[dict]:
+    env = gym.make(penv.ENV_ID, **kw)  # the scenario's own trial: Table III, White
     out = [_episode(env, policy, s) for s in (WHITE_SEEDS[:1] if quick else WHITE_SEEDS)]
     env.close()
     return out
 
 
-def _mean_peak(rows) -> float:
-    return statistics.fmean(r["peak_N"] for r in rows if r["peak_N"] is not None)
+def _mean_peak(rows) -> float | None:
+    """The mean peak over the episodes with a contact (None: none had one)."""
+    peaks = [r["peak_N"] for r in rows if r["peak_N"] is not None]
+    return statistics.fmean(peaks) if peaks else None
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    ap.add_argument("--steps", type=int, default=100_000)
+    ap.add_argument("--steps", type=int, default=400_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--randomize-rig", action="store_true")
-    ap.add_argument("--retreat-weight", type=float, default=1.0,
-                    help="reward per m of the largest retreat (the env's default is 10; 1 "
-                         "makes the impact force the aim and leaves the rail stop to its "
-                         "penalty)")
+    ap.add_argument("--action", choices=("residual", "force"), default="residual",
+                    help="residual: a correction added to the paper's f_p (saturated at "
+                         "--fp-limit-N); force: the policy gives the admittance part's force")
+    ap.add_argument("--limit-N", type=float, default=10.0,
+                    help="the action's bound in N (the normalised action times this)")
+    ap.add_argument("--fp-limit-N", type=float, default=20.0,
+                    help="residual: saturate the paper's f_p at +- this first (the zero action "
+                         "is then PACIC with a saturated virtual force); <= 0: no saturation, "
+                         "the zero action is PACIC exactly")
+    ap.add_argument("--retreat-weight", type=float, default=20.0,
+                    help="reward per m of the largest retreat beyond --retreat-free-m")
+    ap.add_argument("--retreat-free-m", type=float, default=0.10,
+                    help="retreat the reward does not count (the env's retreat_free_m)")
+    ap.add_argument("--rail-penalty", type=float, default=20.0)
+    ap.add_argument("--n-envs", type=int, default=4)
+    ap.add_argument("--subproc", action="store_true",
+                    help="the training envs in worker processes (SB3's SubprocVecEnv)")
+    ap.add_argument("--sde", action="store_true",
+                    help="generalised state-dependent exploration (smooth in time)")
+    ap.add_argument("--log-std-init", type=float, default=-1.5,
+                    help="PPO: the initial log standard deviation of the normalised action")
     ap.add_argument("--out", type=Path, default=Path("docs/env"))
-    ap.add_argument("--eval-every", type=int, default=10_000)
+    ap.add_argument("--eval-every", type=int, default=50_000)
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: a small grid (one speed, two paints), one White trial")
     a = ap.parse_args(argv)
@@ -104,6 +150,7 @@ def main(argv=None) -> int:
         from stable_baselines3.common.callbacks import EvalCallback
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.monitor import Monitor
+        from stable_baselines3.common.vec_env import SubprocVecEnv
     except ImportError:
         print("train_sb3.py needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
         return 2
@@ -111,19 +158,26 @@ def main(argv=None) -> int:
     from paci_mujoco.rig.materials import COLOR_NAMES
 
     a.out.mkdir(parents=True, exist_ok=True)
-    venv = make_vec_env(make_train_env, n_envs=2, seed=a.seed,
+    if a.fp_limit_N is not None and a.fp_limit_N <= 0:
+        a.fp_limit_N = None
+    kw = env_kw(a.action, a.limit_N, a.fp_limit_N)
+    venv = make_vec_env(make_train_env, n_envs=a.n_envs, seed=a.seed,
                         env_kwargs={"randomize_rig": a.randomize_rig,
-                                    "retreat_weight": a.retreat_weight})
-    eval_env = Monitor(make_train_env(a.randomize_rig, a.retreat_weight))
+                                    "retreat_weight": a.retreat_weight, "kw": kw,
+                                    "rail_penalty": a.rail_penalty,
+                                    "retreat_free_m": a.retreat_free_m},
+                        vec_env_cls=SubprocVecEnv if a.subproc else None)
+    eval_env = Monitor(make_train_env(a.randomize_rig, a.retreat_weight, kw, a.rail_penalty,
+                                      a.retreat_free_m))
     evals = EvalCallback(eval_env, n_eval_episodes=2 if a.quick else 6,
-                         eval_freq=max(a.eval_every // 2, 1), log_path=str(a.out / "eval"),
+                         eval_freq=max(a.eval_every // a.n_envs, 1), log_path=str(a.out / "eval"),
                          deterministic=True, verbose=0)
     if a.algo == "ppo":
-        n_steps = min(2048, max(64, a.steps // 2))  # per env and rollout
+        n_steps = min(1024, max(64, a.steps // a.n_envs))  # per env and rollout
         model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps), n_epochs=10,
                     learning_rate=3e-4, gamma=0.999, gae_lambda=0.95, clip_range=0.2,
-                    policy_kwargs={"net_arch": [64, 64], "log_std_init": -1.0},
-                    seed=a.seed, device="cpu", verbose=0)
+                    policy_kwargs={"net_arch": [64, 64], "log_std_init": a.log_std_init},
+                    use_sde=a.sde, sde_sample_freq=-1, seed=a.seed, device="cpu", verbose=0)
     else:
         model = SAC("MlpPolicy", venv, learning_rate=3e-4, buffer_size=200_000,
                     batch_size=256, gamma=0.999, train_freq=8, gradient_steps=4,
@@ -142,15 +196,21 @@ def main(argv=None) -> int:
     print(f"trained {a.steps} steps in {wall_s:.0f} s wall, {cpu_s:.0f} s CPU; evaluating",
           file=sys.stderr)
     paints = COLOR_NAMES[:2] if a.quick else COLOR_NAMES
-    g_pol, g_pac = grid(learnt, paints, a.quick), grid(pacic, paints, a.quick)
-    w_pol, w_pac = white(learnt, a.quick), white(pacic, a.quick)
+    g_pol, g_pac = grid(learnt, paints, kw, a.quick), grid(pacic, paints, PACIC_KW, a.quick)
+    w_pol, w_pac = white(learnt, kw, a.quick), white(pacic, PACIC_KW, a.quick)
+    # The policy's own zero action, where it is not PACIC (a saturated f_p): what the action
+    # space gives before any learning.
+    base = a.action == "residual" and a.fp_limit_N is not None
+    g_base = grid(pacic, paints, kw, a.quick) if base else None
+    w_base = white(pacic, kw, a.quick) if base else None
     curve = {"timesteps": [int(t) for t in evals.evaluations_timesteps],
              "mean_return": [float(np.mean(r)) for r in evals.evaluations_results]}
     summary = {
         "algo": a.algo, "steps": a.steps, "seed": a.seed, "randomize_rig": a.randomize_rig,
-        "reward_weights": [1.0, a.retreat_weight],
+        "reward_weights": [1.0, a.retreat_weight], "rail_penalty": a.rail_penalty,
+        "retreat_free_m": a.retreat_free_m,
         "wall_s": wall_s, "cpu_s": cpu_s, "machine": os.environ.get("PACI_MACHINE", ""),
-        "env": {**ENV_KW, "episodes": "varied"}, "curve": curve,
+        "env": {**kw, "episodes": "varied"}, "n_envs": a.n_envs, "curve": curve,
         "grid": {"points": len(g_pol),
                  "policy_mean_peak_N": _mean_peak(g_pol), "pacic_mean_peak_N": _mean_peak(g_pac),
                  "policy_no_contact": sum(r["peak_N"] is None for r in g_pol),
@@ -160,21 +220,31 @@ def main(argv=None) -> int:
                  "policy_wins": sum(p["peak_N"] is not None and q["peak_N"] is not None and
                                     p["peak_N"] < q["peak_N"] for p, q in zip(g_pol, g_pac,
                                                                               strict=True)),
-                 "rows_policy": g_pol, "rows_pacic": g_pac},
+                 "rows_policy": g_pol, "rows_pacic": g_pac,
+                 **({"zero_action_mean_peak_N": _mean_peak(g_base),
+                     "zero_action_rail_stops": sum(r["rail_stop"] for r in g_base),
+                     "zero_action_no_contact": sum(r["peak_N"] is None for r in g_base),
+                     "rows_zero_action": g_base} if base else {})},
         "table3_white": {"paper_N": 3.81, "policy_peaks_N": [r["peak_N"] for r in w_pol],
                          "pacic_peaks_N": [r["peak_N"] for r in w_pac],
                          "policy_mean_N": _mean_peak(w_pol), "pacic_mean_N": _mean_peak(w_pac),
-                         "policy_rail_stops": sum(r["rail_stop"] for r in w_pol)},
+                         "policy_rail_stops": sum(r["rail_stop"] for r in w_pol),
+                         **({"zero_action_peaks_N": [r["peak_N"] for r in w_base],
+                             "zero_action_mean_N": _mean_peak(w_base)} if base else {})},
     }
     (a.out / "training.json").write_text(json.dumps(summary, indent=1) + "\n")
     _figures(a.out, summary)
     g, w = summary["grid"], summary["table3_white"]
-    print(f"grid ({g['points']} points): mean peak {g['policy_mean_peak_N']:.2f} N (policy) vs "
-          f"{g['pacic_mean_peak_N']:.2f} N (PACIC); rail stops {g['policy_rail_stops']} vs "
+    print(f"grid ({g['points']} points): mean peak {_n(g['policy_mean_peak_N'])} N (policy) vs "
+          f"{_n(g['pacic_mean_peak_N'])} N (PACIC); rail stops {g['policy_rail_stops']} vs "
           f"{g['pacic_rail_stops']}; no contact {g['policy_no_contact']} vs "
           f"{g['pacic_no_contact']}; policy lower on {g['policy_wins']}")
-    print(f"Table III White: {w['policy_mean_N']:.2f} N (policy) vs {w['pacic_mean_N']:.2f} N "
+    print(f"Table III White: {_n(w['policy_mean_N'])} N (policy) vs {_n(w['pacic_mean_N'])} N "
           f"(PACIC; paper 3.81 N)")
+    if base:
+        print(f"the zero action (f_p saturated at {a.fp_limit_N:g} N): grid "
+              f"{_n(g['zero_action_mean_peak_N'])} N, rail stops {g['zero_action_rail_stops']}, "
+              f"no contact {g['zero_action_no_contact']}; White {_n(w['zero_action_mean_N'])} N")
     return 0
 
 
@@ -187,26 +257,42 @@ def _figures(out: Path, s: dict) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     c = s["curve"]
     ax.plot(c["timesteps"], c["mean_return"], "o-")
+    ax.xaxis.set_major_formatter(plt.FuncFormatter(lambda x, _: f"{x / 1e3:.0f}k"))
     ax.set_xlabel("training steps (1 kHz ticks)")
     ax.set_ylabel("mean evaluation return")
-    ax.set_title(f"{s['algo'].upper()} residual on PACIC, varied episodes")
+    ax.set_title(f"{s['algo'].upper()}, varied episodes (6 new ones per point)", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "learning_curve.png", dpi=120)
     plt.close(fig)
 
     g = s["grid"]
-    pol = [r["peak_N"] if r["peak_N"] is not None else np.nan for r in g["rows_policy"]]
-    pac = [r["peak_N"] if r["peak_N"] is not None else np.nan for r in g["rows_pacic"]]
-    fig, ax = plt.subplots(figsize=(5, 4))
-    speeds = [r["speed_m_s"] for r in g["rows_pacic"]]
-    sc = ax.scatter(pac, pol, c=speeds, cmap="viridis", s=14)
-    lim = [0, np.nanmax(pac + pol) * 1.05]
+
+    def peaks(rows):
+        return np.array([r["peak_N"] if r["peak_N"] is not None else np.nan for r in rows])
+
+    pol, pac = peaks(g["rows_policy"]), peaks(g["rows_pacic"])
+    zero = peaks(g["rows_zero_action"]) if "rows_zero_action" in g else None
+    speeds = np.array([r["speed_m_s"] for r in g["rows_pacic"]])
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 4))
+    sc = ax.scatter(pac, pol, c=speeds, cmap="viridis", s=14, label="learnt policy")
+    if zero is not None:
+        ax.scatter(pac, zero, marker="x", c="0.6", s=10, lw=0.7, label="its zero action")
+    lim = [0, np.nanmax(np.concatenate([pac, pol])) * 1.05]
     ax.plot(lim, lim, "k--", lw=0.8)
     ax.set_xlabel("PACIC peak force (N)")
-    ax.set_ylabel("learnt residual policy peak force (N)")
-    ax.set_title(f"held-out grid, {g['points']} episodes: mean {g['policy_mean_peak_N']:.2f} "
-                 f"vs {g['pacic_mean_peak_N']:.2f} N", fontsize=9)
-    fig.colorbar(sc, label="obstacle speed (m/s)")
+    ax.set_ylabel("peak force (N)")
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(f"held-out grid, {g['points']} episodes", fontsize=9)
+    fig.colorbar(sc, ax=ax, label="obstacle speed (m/s)")
+    vs = sorted(set(speeds.tolist()))
+    for y, name, style in ((pac, "PACIC", "s-"), (zero, "zero action", "x--"),
+                           (pol, "learnt policy", "o-")):
+        if y is not None:
+            bx.plot(vs, [np.nanmean(y[speeds == v]) for v in vs], style,
+                    label=f"{name}: mean {np.nanmean(y):.2f} N")
+    bx.set_xlabel("obstacle speed (m/s)")
+    bx.set_ylabel("mean peak force over paints, gaps, start times (N)")
+    bx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "grid_peaks.png", dpi=120)
     plt.close(fig)

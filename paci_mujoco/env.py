@@ -32,7 +32,9 @@ admittance part along +x in N, clipped to ``[-action_limit_N, action_limit_N]`` 
 1000 N: the paper's f_p has spikes of a few hundred N when the reading saturates at contact,
 and a policy returning it must not be clipped). With ``action="residual"`` a correction in N
 added to the paper's f_p of the tick, clipped to ``[-residual_limit_N, residual_limit_N]``
-(default 5 N): the zero action is PACIC exactly. ``normalize=True`` makes the action space
+(default 5 N): the zero action is PACIC exactly. ``fp_limit_N`` saturates the paper's f_p at
++- that force before the residual is added (default none: PACIC): the zero action is then
+PACIC with a saturated virtual force. ``normalize=True`` makes the action space
 [-1, 1], scaled by the limit. An action that is None, not of shape (1,) (or a scalar), or NaN
 or infinite raises ``ValueError`` naming it, at that step.
 
@@ -56,6 +58,9 @@ much the largest contact force so far grew this tick and dR how much the largest
 episode is thus ``-(force_weight_per_N * F_max + retreat_weight_per_m * R_max)``: the largest
 impact force against the retreat distance it cost. Defaults 1 per N and 10 per m (a 100 mm
 retreat costs as much as 1 N of impact). Pass ``reward_weights=(w_F, w_R)`` to change them.
+``retreat_free_m`` (default 0) makes that much retreat free: the retreat term then counts
+``max(0, R - retreat_free_m)``, a cost that starts where the rail's end comes near instead of
+at the start.
 A plant that comes within ``RAIL_MARGIN_M`` of its rail stop ends the episode
 (``terminated = True``) with a reward of ``-rail_penalty`` (default 20).
 
@@ -128,10 +133,13 @@ class EnvOptions:
                                       ge=0, le=1e6)
     retreat_weight_per_m: float = field(10.0, "reward weight of the largest retreat",
                                         ge=0, le=1e6)
+    retreat_free_m: float = field(0.0, "retreat the reward does not count", ge=0, le=0.3)
     action: typing.Literal["force", "residual"] = field(
         "force", "the action is the admittance part's force, or a correction added to f_p")
     action_limit_N: float = field(1000.0, "bound of a force action", gt=0, le=1e5)
     residual_limit_N: float = field(5.0, "bound of a residual action", gt=0, le=1e4)
+    fp_limit_N: float | None = field(None, "saturation of f_p under a residual action",
+                                     gt=0, le=1e5, allowed="a force > 0 in N, or none")
     normalize: bool = field(False, "observations over OBSERVATION_SCALES, actions in [-1, 1]")
     episodes: typing.Literal["fixed", "varied"] = field(
         "fixed", "the scenario's trial, or obstacle speed, gap, start time, paint drawn")
@@ -186,6 +194,8 @@ class ImpactReductionEnv(gym.Env):
         ``"force"`` (default) or ``"residual"`` (a correction added to the paper's f_p).
     action_limit_N, residual_limit_N
         The action is clipped to +- this (force: 1000 N, residual: 5 N).
+    fp_limit_N
+        With a residual action, the paper's f_p saturated at +- this first (default none).
     normalize
         Scaled observations and actions in [-1, 1].
     episodes
@@ -201,9 +211,11 @@ class ImpactReductionEnv(gym.Env):
     def __init__(self, scenario: str = DEFAULT_SCENARIO, overrides: dict | None = None, *,
                  reward_weights: tuple[float, float] = (1.0, 10.0),
                  action: str = "force", action_limit_N: float = 1000.0,
-                 residual_limit_N: float = 5.0, normalize: bool = False,
+                 residual_limit_N: float = 5.0, fp_limit_N: float | None = None,
+                 normalize: bool = False,
                  episodes: str = "fixed", randomize_rig: bool = False,
-                 rail_penalty: float = 20.0, render_mode: str | None = None,
+                 rail_penalty: float = 20.0, retreat_free_m: float = 0.0,
+                 render_mode: str | None = None,
                  render_width: int = 480, render_height: int = 360):
         from paci_mujoco.scenario.load import load_scenario
 
@@ -217,9 +229,11 @@ class ImpactReductionEnv(gym.Env):
             "overrides": dict(overrides) if isinstance(overrides, dict) else overrides,
             "force_weight_per_N": _num(w_f), "retreat_weight_per_m": _num(w_r),
             "action": action, "action_limit_N": _num(action_limit_N),
-            "residual_limit_N": _num(residual_limit_N), "normalize": normalize,
+            "residual_limit_N": _num(residual_limit_N), "fp_limit_N": _num(fp_limit_N),
+            "normalize": normalize,
             "episodes": episodes, "randomize_rig": randomize_rig,
-            "rail_penalty": _num(rail_penalty), "render_mode": render_mode,
+            "rail_penalty": _num(rail_penalty), "retreat_free_m": _num(retreat_free_m),
+            "render_mode": render_mode,
             "render_width": render_width, "render_height": render_height})
         o = self.options
         self._overrides = dict(o.overrides or {})
@@ -367,7 +381,10 @@ class ImpactReductionEnv(gym.Env):
         else:
             x = min(max(x, -lim), lim)
         if self.options.action == "residual":
-            return self._last_obs.f_p_N + x
+            f_p, cap = self._last_obs.f_p_N, self.options.fp_limit_N
+            if cap is not None:
+                f_p = min(max(f_p, -cap), cap)
+            return f_p + x
         return x
 
     def step(self, action):
@@ -423,7 +440,10 @@ class ImpactReductionEnv(gym.Env):
 
     def _reward_from(self, f_max: float, r_max: float) -> float:
         w_f, w_r = self.reward_weights
-        reward = -(w_f * (f_max - self._f_max) + w_r * (r_max - self._r_max))
+        free = self.options.retreat_free_m
+        grew = max(0.0, r_max - free) - max(0.0, self._r_max - free) if free else \
+            r_max - self._r_max
+        reward = -(w_f * (f_max - self._f_max) + w_r * grew)
         self._f_max, self._r_max = f_max, r_max
         return float(reward)
 

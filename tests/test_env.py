@@ -111,6 +111,39 @@ def test_return_is_minus_weighted_max_force_and_retreat():
     assert retreat > 0.05  # the PACIC policy retreats (about 130 mm for White)
 
 
+def test_free_retreat_is_not_counted_in_the_return():
+    """retreat_free_m = r0: the return is -(w_F F_max + w_R max(0, R_max - r0)), from the
+    record (the PACIC policy retreats about 130 mm for White: 60 mm of it are counted)."""
+    w, r0 = (1.0, 50.0), 0.07
+    env = gym.make(penv.ENV_ID, reward_weights=w, retreat_free_m=r0)
+    info, total, _ = _episode(env, penv.make_policy_pacic(), 7)
+    env.close()
+    r = info["result"]
+    f_max = np.max(r.meas["contact_force_N"])
+    retreat = np.max(-(r.meas["plant_x_m"] - r.meas["plant_x_m"][0]))
+    assert retreat > r0 + 0.03
+    assert total == pytest.approx(-(w[0] * f_max + w[1] * (retreat - r0)), rel=1e-9)
+
+
+def test_a_saturated_fp_feeds_the_admittance_part_the_clipped_paper_force():
+    """fp_limit_N = L with a zero residual: each tick's force is clip(f_p, -L, L), f_p being
+    the paper's virtual force of that tick (info["f_p_N"]); PACIC's f_p goes past L."""
+    lim = 20.0
+    env = gym.make(penv.ENV_ID, action="residual", fp_limit_N=lim, residual_limit_N=5.0)
+    obs, info = env.reset(seed=100)
+    fed, paper = [], []
+    while True:
+        paper.append(info["f_p_N"])
+        obs, _, terminated, truncated, info = env.step(np.array([1.0]))  # +1 N residual
+        fed.append(env.unwrapped._ctrl.force_N)
+        if terminated or truncated:
+            break
+    env.close()
+    paper = np.array(paper)
+    assert np.max(np.abs(paper)) > 2 * lim
+    np.testing.assert_array_equal(np.array(fed), np.clip(paper, -lim, lim) + 1.0)
+
+
 def test_reset_seeds_like_run_and_is_deterministic():
     env = gym.make(penv.ENV_ID, overrides={"scenario.duration_s": 0.3})
     a, _ = env.reset(seed=3)
