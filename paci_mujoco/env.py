@@ -165,9 +165,13 @@ class _ActionController:
     """The scenario's controller with the env's force in place of f_p."""
 
     def __init__(self, inner: Any):
+        from paci_mujoco.control.chain import ChainController
+
         self.inner = inner
         self.n_parts = inner.n_parts
         self.force_N = 0.0
+        # signals() are the chain's own: the loop may read its parts' states directly
+        self.chain_controller = inner if type(inner) is ChainController else None
 
     def reset(self, x0_m: float = 0.0, v0_m_s: float = 0.0) -> None:
         self.inner.reset(x0_m, v0_m_s)
@@ -392,9 +396,8 @@ class ImpactReductionEnv(gym.Env):
             raise RuntimeError("call reset() before step() (or after the episode ended)")
         sim = self._sim
         self._ctrl.force_N = self._force(action)
-        sim.end_tick()
-        if sim._ticks_done < sim.n_ticks:
-            obs = sim.begin_tick()
+        obs = sim.step_tick()  # end_tick(), then begin_tick() unless the trial is over
+        if obs is not None:
             vec = self._observe(obs)
             if obs.x_m <= self._rail[0] + RAIL_MARGIN_M or obs.x_m >= self._rail[1] - \
                     RAIL_MARGIN_M:

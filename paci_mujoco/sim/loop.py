@@ -416,8 +416,11 @@ class Simulation:
         from paci_mujoco.control.chain import ChainController
 
         ctl = self.controller
-        self._chain_parts = tuple(ctl.parts) if (
-            type(ctl) is ChainController and len(ctl.parts) * 3 == self._n_part_cols) else None
+        # A wrapper whose signals() are its chain's (the env's) names it as `chain_controller`.
+        chain = ctl if type(ctl) is ChainController else getattr(ctl, "chain_controller", None)
+        self._chain_parts = tuple(chain.parts) if (
+            type(chain) is ChainController and len(chain.parts) * 3 == self._n_part_cols) \
+            else None
         max_obj = float(np.max(np.abs(self.pr._lut_V))) if self.sensor_law is self.pr else None
         self._law = self.sensor_law.object_output_V
         if self.sensor_law is self.pr and _C_INTERP is not None:
@@ -779,6 +782,31 @@ class Simulation:
         step (`mj_step1`), the sensing, the virtual force and the obstacle's program. Returns
         the observation the controller will see; `end_tick()` runs the rest. The history loop
         only; between the two calls the caller may change what the controller does."""
+        self._check_begin()
+        with _WARNINGS.capturing(self._guard):
+            return self._begin_tick()
+
+    def end_tick(self) -> None:
+        """The rest of the tick `begin_tick()` opened: the controller on its observation, the
+        plant's command, and the tick's physics steps."""
+        self._check_end()
+        with _WARNINGS.capturing(self._guard):
+            self._end_tick()
+        self._check_guard()
+
+    def step_tick(self) -> Observation | None:
+        """`end_tick()` and then, unless every tick has run (None), `begin_tick()`: one step of
+        a caller inside the ticks (the env), with MuJoCo's warnings captured once for both."""
+        self._check_end()
+        with _WARNINGS.capturing(self._guard):
+            self._end_tick()
+            self._check_guard()
+            if self._ticks_done >= self.n_ticks:
+                return None
+            self._check_begin()
+            return self._begin_tick()
+
+    def _check_begin(self) -> None:
         self._check_running("begin_tick")
         if self.reference_loop:
             raise RuntimeError("begin_tick() steps the history loop; this simulation runs the "
@@ -787,58 +815,57 @@ class Simulation:
             raise RuntimeError("Simulation.begin_tick(): a tick is already open")
         if self._ticks_done >= self.n_ticks:
             raise RuntimeError("Simulation.begin_tick(): every tick has run; call finish()")
-        with _WARNINGS.capturing(self._guard):
-            try:
-                if self._joint_cols is None:
-                    mujoco.mj_step1(self.rig.model, self.rig.data)
-            except BaseException:
-                self._state = "failed"
-                raise
-            try:
-                obs = self._tick_sense()
-            except BaseException:
-                self._fail_in_tick(self._ticks_done * self.spt)
-                raise
+
+    def _begin_tick(self) -> Observation:
+        try:
+            if self._joint_cols is None:
+                mujoco.mj_step1(self.rig.model, self.rig.data)
+        except BaseException:
+            self._state = "failed"
+            raise
+        try:
+            obs = self._tick_sense()
+        except BaseException:
+            self._fail_in_tick(self._ticks_done * self.spt)
+            raise
         self._open_tick = True
         return obs
 
-    def end_tick(self) -> None:
-        """The rest of the tick `begin_tick()` opened: the controller on its observation, the
-        plant's command, and the tick's physics steps."""
+    def _check_end(self) -> None:
         self._check_running("end_tick")
         if not self._open_tick:
             raise RuntimeError("Simulation.end_tick(): no tick is open; call begin_tick()")
+
+    def _end_tick(self) -> None:
         self._open_tick = False
         m, d, spt = self.rig.model, self.rig.data, self.spt
         k = self._ticks_done
         i = k * spt
         count = min(spt, self.n_steps - i)
-        with _WARNINGS.capturing(self._guard):
+        try:
             try:
-                try:
-                    self._tick_act(self.observation)
-                except BaseException:
-                    self._fail_in_tick(i)
-                    raise
-                if self._joint_cols is None:
-                    mujoco.mj_step2(m, d)
-                    if count > 1:
-                        mujoco.mj_step(m, d, nstep=count - 1)
-                else:
-                    mujoco.mj_step(m, d, nstep=count)
-                self._guard.tick(d, (i + count) * self.dt)
+                self._tick_act(self.observation)
             except BaseException:
-                self._state = "failed"
+                self._fail_in_tick(i)
                 raise
-            self._copy_history(i, count)
-            self._i = i + count
-            self._ticks_done = k + 1
-            if self.on_chunk is not None and (
-                    self._ticks_done - self._chunk_from >= self.chunk_ticks
-                    or self._ticks_done == self.n_ticks):
-                a, self._chunk_from = self._chunk_from, self._ticks_done
-                self.on_chunk(self, a, self._ticks_done)
-        self._check_guard()
+            if self._joint_cols is None:
+                mujoco.mj_step2(m, d)
+                if count > 1:
+                    mujoco.mj_step(m, d, nstep=count - 1)
+            else:
+                mujoco.mj_step(m, d, nstep=count)
+            self._guard.tick(d, (i + count) * self.dt)
+        except BaseException:
+            self._state = "failed"
+            raise
+        self._copy_history(i, count)
+        self._i = i + count
+        self._ticks_done = k + 1
+        if self.on_chunk is not None and (
+                self._ticks_done - self._chunk_from >= self.chunk_ticks
+                or self._ticks_done == self.n_ticks):
+            a, self._chunk_from = self._chunk_from, self._ticks_done
+            self.on_chunk(self, a, self._ticks_done)
 
     def _fail_in_tick(self, i: int) -> None:
         """A tick raised between the halves of step i: the step completes with the commands
