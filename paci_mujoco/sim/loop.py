@@ -121,13 +121,14 @@ def _joint_sensor_columns(m: mujoco.MjModel) -> tuple[tuple[int, bool, int], ...
     `mj_step1` + `mj_step2` do, in the same order (MuJoCo's own split), so every value is the
     same, bit for bit, and a Python call less per tick."""
     out = []
+    joint_types = (int(mujoco.mjtSensor.mjSENS_JOINTPOS), int(mujoco.mjtSensor.mjSENS_JOINTVEL))
     for sid in range(m.nsensor):
         typ, stage = int(m.sensor_type[sid]), int(m.sensor_needstage[sid])
         if stage == int(mujoco.mjtStage.mjSTAGE_ACC):
             continue
-        if typ not in (int(mujoco.mjtSensor.mjSENS_JOINTPOS), int(mujoco.mjtSensor.mjSENS_JOINTVEL)) \
-                or float(m.sensor_cutoff[sid]) != 0.0 or int(m.sensor_dim[sid]) != 1 \
-                or np.any(m.sensor_delay[sid] != 0) or np.any(m.sensor_interval[sid] != 0):
+        if typ not in joint_types or float(m.sensor_cutoff[sid]) != 0.0 \
+                or int(m.sensor_dim[sid]) != 1 or np.any(m.sensor_delay[sid] != 0) \
+                or np.any(m.sensor_interval[sid] != 0):
             return None
         jid = int(m.sensor_objid[sid])
         vel = typ == int(mujoco.mjtSensor.mjSENS_JOINTVEL)
