@@ -279,3 +279,29 @@ def test_an_adc_that_saturates_keeps_its_clipping_and_both_loops_agree():
     ref = Simulation(sc, reference_loop=True).run()
     _assert_same(ref, new)
     assert new.meas["xi_raw_V"].max() + sim.pr.params.dark_V > 10.0  # it did saturate
+
+
+def test_the_tick_skips_mj_step1_only_where_joint_sensors_are_the_rows_state():
+    """The rig's position and velocity sensors are joint sensors: their columns are qpos and
+    qvel (the tick runs before mj_step). A model with any other position-stage sensor keeps the
+    mj_step1 / mj_step2 split (None)."""
+    from paci_mujoco.sim.loop import _joint_sensor_columns
+
+    sim = Simulation(_sc("situation_c.toml"))
+    m = sim.rig.model
+    cols = _joint_sensor_columns(m)
+    assert cols is not None
+    for col, vel, adr in cols:
+        sid = next(s for s in range(m.nsensor) if int(m.sensor_adr[s]) == col)
+        jid = int(m.sensor_objid[sid])
+        assert vel == (int(m.sensor_type[sid]) == int(mujoco.mjtSensor.mjSENS_JOINTVEL))
+        assert adr == int(m.jnt_dofadr[jid] if vel else m.jnt_qposadr[jid])
+    d = sim.rig.data
+    mujoco.mj_forward(m, d)  # sensordata of this state: each joint column equals its source
+    for col, vel, adr in cols:
+        assert d.sensordata[col] == (d.qvel[adr] if vel else d.qpos[adr])
+    other = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint name='j' type='slide'/><geom size='0.1'/>"
+        "<site name='s'/></body></worldbody><sensor><jointpos joint='j'/>"
+        "<framepos objtype='site' objname='s'/></sensor></mujoco>")
+    assert _joint_sensor_columns(other) is None
