@@ -1,7 +1,7 @@
 """Train a policy on the Gymnasium env with Stable-Baselines3, and test it on a held-out grid.
 
     pip install -e '.[rl]'
-    python examples/train_sb3.py [--algo ppo|sac] [--steps 400000] [--seed 0] [--out docs/env]
+    python examples/train_sb3.py [--algo ppo|sac] [--steps 1000000] [--seed 0] [--out docs/env]
 
 The env (docs/env/index.md) runs, by default, with ``action="residual"`` on a saturated f_p:
 the action, in [-1, 1], is a correction of up to +-10 N added to the paper's f_p clipped at
@@ -17,7 +17,10 @@ paint are drawn per episode (seeded). The reward is the env's: the largest force
 the largest retreat beyond ``--retreat-free-m`` (0.10 m), ``--retreat-weight`` (20) per m; a
 rail stop ends the episode with -20. Four envs step in one process (SB3's ``DummyVecEnv``;
 ``--subproc`` puts them in processes) and an ``EvalCallback`` scores the policy on its own env
-in the same process.
+in the same process every 50k steps, always on the same 12 validation episodes (seeds from
+90000, drawn like the training ones; never the grid's). The policy kept is the one that
+scored best there (early stopping; ``--keep last`` keeps the last), and the grid also scores
+the last one, so that what the selection did shows.
 
 Afterwards the deterministic policy, its zero action and PACIC run the held-out grid, whose
 points training never drew exactly (speeds 0.1-0.5 m/s, the eight paints, two start gaps, two
@@ -73,6 +76,25 @@ def make_train_env(randomize_rig: bool = False, retreat_weight: float = 1.0,
                     **(kw or PACIC_KW))
 
 
+VALIDATION_SEED0 = 90_000  # validation episodes: seeds of their own (the grid's are 10_001 on)
+
+
+class FixedEpisodes(gym.Wrapper):
+    """Resets cycle through `seeds` whatever seed is passed: an `EvalCallback` on this env
+    scores every evaluation on the same episodes (its vector env resets once more after the
+    last episode, so the cycle holds one unplayed seed at its end)."""
+
+    def __init__(self, env, seeds):
+        super().__init__(env)
+        self._seeds = [*seeds, seeds[0]]
+        self._next = 0
+
+    def reset(self, *, seed=None, options=None):
+        seed = self._seeds[self._next]
+        self._next = (self._next + 1) % len(self._seeds)
+        return self.env.reset(seed=seed, options=options)
+
+
 def _episode(env, policy, seed, options=None) -> dict:
     obs, info = env.reset(seed=seed, options=options)
     while True:
@@ -115,7 +137,7 @@ def _mean_peak(rows) -> float | None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    ap.add_argument("--steps", type=int, default=400_000)
+    ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--randomize-rig", action="store_true")
     ap.add_argument("--action", choices=("residual", "force"), default="residual",
@@ -141,6 +163,12 @@ def main(argv=None) -> int:
                     help="PPO: the initial log standard deviation of the normalised action")
     ap.add_argument("--out", type=Path, default=Path("docs/env"))
     ap.add_argument("--eval-every", type=int, default=50_000)
+    ap.add_argument("--validation", type=int, default=12,
+                    help="fixed varied episodes the EvalCallback scores every --eval-every "
+                         "steps (seeds from 90000; never the grid's)")
+    ap.add_argument("--keep", choices=("best", "last"), default="best",
+                    help="the policy the grid scores: the best on the validation episodes "
+                         "(early stopping), or the last")
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: a small grid (one speed, two paints), one White trial")
     a = ap.parse_args(argv)
@@ -167,11 +195,14 @@ def main(argv=None) -> int:
                                     "rail_penalty": a.rail_penalty,
                                     "retreat_free_m": a.retreat_free_m},
                         vec_env_cls=SubprocVecEnv if a.subproc else None)
-    eval_env = Monitor(make_train_env(a.randomize_rig, a.retreat_weight, kw, a.rail_penalty,
-                                      a.retreat_free_m))
-    evals = EvalCallback(eval_env, n_eval_episodes=2 if a.quick else 6,
+    n_val = 2 if a.quick else a.validation
+    eval_env = Monitor(FixedEpisodes(make_train_env(a.randomize_rig, a.retreat_weight, kw,
+                                                    a.rail_penalty, a.retreat_free_m),
+                                     [VALIDATION_SEED0 + j for j in range(n_val)]))
+    evals = EvalCallback(eval_env, n_eval_episodes=n_val,
                          eval_freq=max(a.eval_every // a.n_envs, 1), log_path=str(a.out / "eval"),
-                         deterministic=True, verbose=0)
+                         best_model_save_path=str(a.out / "best"), deterministic=True,
+                         verbose=0)
     if a.algo == "ppo":
         n_steps = min(1024, max(64, a.steps // a.n_envs))  # per env and rollout
         model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps), n_epochs=10,
@@ -186,9 +217,19 @@ def main(argv=None) -> int:
     model.learn(total_timesteps=a.steps, callback=evals)
     wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     model.save(a.out / f"policy_{a.algo}")
+    last = model
+    best_zip = a.out / "best" / "best_model.zip"
+    if a.keep == "best" and best_zip.exists():
+        model = (PPO if a.algo == "ppo" else SAC).load(best_zip, device="cpu")
+    kept_at = int(evals.evaluations_timesteps[int(np.argmax(
+        [np.mean(r) for r in evals.evaluations_results]))]) if a.keep == "best" and \
+        evals.evaluations_results else a.steps
 
     def learnt(obs):
         return model.predict(obs, deterministic=True)[0]
+
+    def learnt_last(obs):
+        return last.predict(obs, deterministic=True)[0]
 
     def pacic(obs):
         return np.zeros(1)
@@ -203,6 +244,7 @@ def main(argv=None) -> int:
     base = a.action == "residual" and a.fp_limit_N is not None
     g_base = grid(pacic, paints, kw, a.quick) if base else None
     w_base = white(pacic, kw, a.quick) if base else None
+    g_last = grid(learnt_last, paints, kw, a.quick) if model is not last else g_pol
     curve = {"timesteps": [int(t) for t in evals.evaluations_timesteps],
              "mean_return": [float(np.mean(r)) for r in evals.evaluations_results]}
     summary = {
@@ -211,6 +253,9 @@ def main(argv=None) -> int:
         "retreat_free_m": a.retreat_free_m,
         "wall_s": wall_s, "cpu_s": cpu_s, "machine": os.environ.get("PACI_MACHINE", ""),
         "env": {**kw, "episodes": "varied"}, "n_envs": a.n_envs, "curve": curve,
+        "validation_episodes": n_val, "keep": a.keep, "kept_policy_steps": kept_at,
+        "last_policy_grid_mean_peak_N": _mean_peak(g_last),
+        "last_policy_grid_rail_stops": sum(r["rail_stop"] for r in g_last),
         "grid": {"points": len(g_pol),
                  "policy_mean_peak_N": _mean_peak(g_pol), "pacic_mean_peak_N": _mean_peak(g_pac),
                  "policy_no_contact": sum(r["peak_N"] is None for r in g_pol),
@@ -241,6 +286,9 @@ def main(argv=None) -> int:
           f"{g['pacic_no_contact']}; policy lower on {g['policy_wins']}")
     print(f"Table III White: {_n(w['policy_mean_N'])} N (policy) vs {_n(w['pacic_mean_N'])} N "
           f"(PACIC; paper 3.81 N)")
+    print(f"the policy kept: {a.keep}, from {kept_at} steps; the last policy's grid mean "
+          f"{_n(summary['last_policy_grid_mean_peak_N'])} N, rail stops "
+          f"{summary['last_policy_grid_rail_stops']}")
     if base:
         print(f"the zero action (f_p saturated at {a.fp_limit_N:g} N): grid "
               f"{_n(g['zero_action_mean_peak_N'])} N, rail stops {g['zero_action_rail_stops']}, "
@@ -260,7 +308,14 @@ def _figures(out: Path, s: dict) -> None:
     ax.xaxis.set_major_formatter(plt.FuncFormatter(lambda x, _: f"{x / 1e3:.0f}k"))
     ax.set_xlabel("training steps (1 kHz ticks)")
     ax.set_ylabel("mean evaluation return")
-    ax.set_title(f"{s['algo'].upper()}, varied episodes (6 new ones per point)", fontsize=9)
+    n_val = s.get("validation_episodes")
+    what = f"the same {n_val} validation episodes" if n_val else "6 new varied episodes"
+    ax.set_title(f"{s['algo'].upper()}: mean return on {what} per point", fontsize=9)
+    kept = s.get("kept_policy_steps")
+    if kept is not None and s.get("keep") == "best":
+        ax.axvline(kept, color="0.5", ls=":", lw=1)
+        ax.annotate("kept", (kept, ax.get_ylim()[0]), fontsize=8, color="0.4",
+                    xytext=(3, 3), textcoords="offset points")
     fig.tight_layout()
     fig.savefig(out / "learning_curve.png", dpi=120)
     plt.close(fig)
