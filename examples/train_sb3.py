@@ -1,7 +1,7 @@
 """Train a policy on the Gymnasium env with Stable-Baselines3, and test it on a held-out grid.
 
     pip install -e '.[rl]'
-    python examples/train_sb3.py [--algo ppo|sac] [--steps 1000000] [--seed 0] [--out docs/env]
+    python examples/train_sb3.py [--algo ppo|sac] [--steps 1000000] [--seed 0] [--out out/train]
 
 The env (docs/env/index.md) runs, by default, with ``action="residual"`` on a saturated f_p:
 the action, in [-1, 1], is a correction of up to +-10 N added to the paper's f_p clipped at
@@ -128,6 +128,19 @@ def white(policy, kw: dict, quick: bool = False) -> list[dict]:
     return out
 
 
+def _versions() -> dict[str, str]:
+    """The versions the run used (they change what PPO does)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def _mean_peak(rows) -> float | None:
     """The mean peak over the episodes with a contact (None: none had one)."""
     peaks = [r["peak_N"] for r in rows if r["peak_N"] is not None]
@@ -161,7 +174,7 @@ def main(argv=None) -> int:
                     help="generalised state-dependent exploration (smooth in time)")
     ap.add_argument("--log-std-init", type=float, default=-1.5,
                     help="PPO: the initial log standard deviation of the normalised action")
-    ap.add_argument("--out", type=Path, default=Path("docs/env"))
+    ap.add_argument("--out", type=Path, default=Path("out/train"))
     ap.add_argument("--eval-every", type=int, default=50_000)
     ap.add_argument("--validation", type=int, default=12,
                     help="fixed varied episodes the EvalCallback scores every --eval-every "
@@ -254,6 +267,7 @@ def main(argv=None) -> int:
         "wall_s": wall_s, "cpu_s": cpu_s, "machine": os.environ.get("PACI_MACHINE", ""),
         "env": {**kw, "episodes": "varied"}, "n_envs": a.n_envs, "curve": curve,
         "validation_episodes": n_val, "keep": a.keep, "kept_policy_steps": kept_at,
+        "versions": _versions(),
         "last_policy_grid_mean_peak_N": _mean_peak(g_last),
         "last_policy_grid_rail_stops": sum(r["rail_stop"] for r in g_last),
         "grid": {"points": len(g_pol),
