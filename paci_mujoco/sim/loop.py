@@ -156,7 +156,31 @@ def _joint_copies(cols: tuple[tuple[int, bool, int], ...], d: mujoco.MjData) -> 
     return tuple(out)
 
 
-class _CallbackDispatch:
+class _ProcessHook:
+    """One of MuJoCo's process-global hooks (its getter and setter): installed as this object
+    while any user holds it, then the hook installed before is restored. `_hold` and `_drop`
+    run with `_lock` held, which also guards what a subclass keeps beside the count."""
+
+    def __init__(self, get: Callable, set_: Callable):
+        self._lock = threading.Lock()
+        self._get, self._set = get, set_
+        self._previous: Callable | None = None
+        self._users = 0
+
+    def _hold(self) -> None:
+        if self._users == 0:
+            self._previous = self._get()
+            self._set(self)
+        self._users += 1
+
+    def _drop(self) -> None:
+        self._users -= 1
+        if self._users == 0:
+            self._set(self._previous)
+            self._previous = None
+
+
+class _CallbackDispatch(_ProcessHook):
     """MuJoCo's one control callback, shared by the simulations of a process.
 
     `serving(data, callback)` routes MuJoCo's control callback for `data` (looked up by the
@@ -166,10 +190,8 @@ class _CallbackDispatch:
     one. Safe with threads: the table changes under a lock, and a look-up is one dict read."""
 
     def __init__(self):
-        self._lock = threading.Lock()
+        super().__init__(mujoco.get_mjcb_control, mujoco.set_mjcb_control)
         self._owners: dict[int, Callable[[mujoco.MjModel, mujoco.MjData], None]] = {}
-        self._previous: Callable | None = None
-        self._users = 0
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         cb = self._owners.get(id(d))
@@ -186,25 +208,19 @@ class _CallbackDispatch:
             if key in self._owners:
                 raise RuntimeError("this MjData is already stepped by another simulation")
             self._owners[key] = callback
-            if self._users == 0:
-                self._previous = mujoco.get_mjcb_control()
-                mujoco.set_mjcb_control(self)
-            self._users += 1
+            self._hold()
         try:
             yield
         finally:
             with self._lock:
                 del self._owners[key]
-                self._users -= 1
-                if self._users == 0:
-                    mujoco.set_mjcb_control(self._previous)
-                    self._previous = None
+                self._drop()
 
 
 _DISPATCH = _CallbackDispatch()
 
 
-class _WarningRoute:
+class _WarningRoute(_ProcessHook):
     """MuJoCo's one warning handler, routed to the divergence guard of the stepping thread.
 
     MuJoCo calls the handler in the thread whose `mj_step` warns, so a thread-local guard
@@ -213,10 +229,8 @@ class _WarningRoute:
     print it)."""
 
     def __init__(self):
-        self._lock = threading.Lock()
+        super().__init__(mujoco.get_mju_user_warning, mujoco.set_mju_user_warning)
         self._local = threading.local()
-        self._previous: Callable | None = None
-        self._users = 0
 
     def __call__(self, text: str) -> None:
         guard = getattr(self._local, "guard", None)
@@ -232,18 +246,12 @@ class _WarningRoute:
         outer = getattr(self._local, "guard", None)
         self._local.guard = guard
         with self._lock:
-            if self._users == 0:
-                self._previous = mujoco.get_mju_user_warning()
-                mujoco.set_mju_user_warning(self)
-            self._users += 1
+            self._hold()
         try:
             yield
         finally:
             with self._lock:
-                self._users -= 1
-                if self._users == 0:
-                    mujoco.set_mju_user_warning(self._previous)
-                    self._previous = None
+                self._drop()
             self._local.guard = outer
 
 
@@ -433,6 +441,7 @@ class Simulation:
         if noise is not None:  # the whole trial's noise drawn now, the same stream
             noise.reserve(self.n_steps + 2 * spt)
         self._kernel = self.chain.block_kernel(self.spt, self._plate_V, max_obj)
+        self._make_tick_halves()
 
     def _history_index(self, count: int) -> np.ndarray:
         """Indices into `MjData.history` of the last `count` samples of every sensor, shaped
@@ -470,152 +479,100 @@ class Simulation:
             pending.clear()
 
     # -- the history loop's tick -----------------------------------------------------------------
-    def _tick_history(self) -> None:
-        """The tick at step i = k spt, between `mj_step1` and `mj_step2` of step i."""
-        self._tick_act(self._tick_sense())
+    def _make_tick_halves(self) -> None:
+        """The history loop's tick as its two halves, `_tick_sense()` and `_tick_act(obs)`:
+        closures over the objects they use, made once (a tick's attribute look-ups are a
+        measurable share of it). The run loop calls both in turn; the env calls them around its
+        action (`begin_tick` / `end_tick`).
 
-    def _make_fast_tick(self) -> Callable[[], None] | None:
-        """`_tick_act(_tick_sense())` as one closure over its objects, for the history loop's
-        common case (the tabulated sensor's kernel, the joint-sensor rows, a chain controller
-        or none with no part columns, no ray log); None where that case does not hold. The
-        same operations in the same order as the two methods, which it calls for the first
-        tick (the filter's state is made there)."""
-        if self._kernel is None or self._joint_cols is None or self.rays_every or (
-                self._chain_parts is None and self._n_part_cols):
-            return None
+        Sensing: rows before i are in `_rows` (copied from the sensor history after the previous
+        tick's steps); row i is `sensordata` now, whose force is still the previous step's
+        (module doc), with the joint columns from qpos and qvel where no `mj_step1` ran. The
+        same operations as the reference loop's `_tick`, leaner: the signal chain's block
+        kernel once the low-pass has its state, `chain.process` before (`_sense_block`)."""
         rows, sd, spt, s = self._rows, self._sd, self.spt, self.s
-        copies = self._joint_copy
+        copies = self._joint_copy if self._joint_cols is not None else None
         kernel, law, gap_w, gap0 = self._kernel, self._law, self._gap_w, self._gap0
         xi_raw, xi_meas, xi_filt = self.xi_raw, self.xi_meas, self.xi_filt
-        vf = self.vf
-        vf_update = vf.update
+        vf, ctl = self.vf, self.controller
         c = self.cols
         fx, pq, pv = c.force_x, c.plant_q, c.plant_v
-        program, trajectory = self._obstacle_program, self.trajectory
+        program, trajectory, general = self._obstacle_program, self.trajectory, self._sense_block
         dt, period = self.dt, self.period
-        ctl_step = self.controller.step
         drv, obstacle_drv = self.plant_driver, self.obstacle_driver
         pending = self._pending.append
-        parts = self._chain_parts or ()
+        parts, n_part_cols, getter = self._chain_parts, self._n_part_cols, self._part_getter
+        first_part_col = self._part_cols[0] if n_part_cols else None
+        rays_every, ray_log, pr = self.rays_every, self._ray_log, self.pr
+        m, d = self.rig.model, self.rig.data
         dot = np.dot
 
-        def tick() -> None:
+        def sense() -> Observation:
             k = self._k
-            if not k:
-                self._tick_act(self._tick_sense())
-                return
             i = k * spt
             r = rows[i]
             r[:] = sd
-            for dst, src in copies:
-                r[dst] = src
-            lo = i - spt + 1
-            gap = dot(rows[lo:i + 1], gap_w)
-            gap += gap0
-            xi = kernel(law(gap), xi_raw[lo:i + 1], xi_meas[lo:i + 1], xi_filt[lo:i + 1])
+            if copies is not None:
+                for dst, src in copies:
+                    r[dst] = src
+            if k and kernel is not None:
+                lo = i - spt + 1
+                gap = dot(rows[lo:i + 1], gap_w)
+                gap += gap0
+                xi = kernel(law(gap), xi_raw[lo:i + 1], xi_meas[lo:i + 1], xi_filt[lo:i + 1])
+            else:
+                xi = general(i)
             self._xi_done = i + 1
-            f_p = vf_update(xi)
+            f_p = vf.update(xi)
             t = i * dt
             row = r.tolist()
-            compression = -row[fx]
+            compression = -row[fx]  # the previous step's force, see module doc
             program(compression, t)
             x_d, v_d, a_d = trajectory(t)
-            contact = self.contact
             obs = Observation(t, s * row[pq], s * row[pv], -compression, f_p, xi, x_d, v_d,
-                              a_d, contact)
+                              a_d, self.contact)
             self.observation = obs
             self.f_p_N = f_p
-            cmd = ctl_step(obs, period)
+            return obs
+
+        def act(obs: Observation) -> None:
+            cmd: Command = ctl.step(obs, period)
             mode = cmd.mode
             if mode != drv.mode:
                 drv.set_mode(mode)
             drv.apply(s * cmd.value, period)
-            rec = (t, xi, vf.xi_dot_over_xi_1_s, f_p, -compression, x_d, cmd.value, int(mode),
-                   int(obstacle_drv.mode), 1.0 if contact else 0.0)
-            for p in parts:
-                rec += (p.x, p.v, p.a)
+            rec = (obs.t_s, obs.xi_V, vf.xi_dot_over_xi_1_s, obs.f_p_N, obs.f_c_N, obs.x_d_m,
+                   cmd.value, int(mode), int(obstacle_drv.mode), 1.0 if self.contact else 0.0)
+            if parts is not None:
+                for p in parts:
+                    rec += (p.x, p.v, p.a)
+            elif n_part_cols:
+                sig = ctl.signals()
+                rec += getter(sig) if getter is not None else (sig[first_part_col],)
             pending(rec)
+            k = self._k
+            if rays_every and k % rays_every == 0:
+                if copies is not None:  # the rays need this state's kinematics, which
+                    mujoco.mj_kinematics(m, d)  # mj_step recomputes
+                ray_log.append((obs.t_s, pr.cast()))
             self._k = k + 1
 
-        return tick
+        self._tick_sense, self._tick_act = sense, act
 
-    def _tick_sense(self) -> Observation:
-        """The tick's sensing half: rows before i are in `_rows` (copied from the sensor history
-        after the previous tick's steps); row i is `sensordata` now, whose force is still the
-        previous step's (module doc). The same operations as `_tick`, leaner."""
-        k, spt, s = self._k, self.spt, self.s
-        i = k * spt
-        rows = self._rows
-        sd = self._sd
-        if self._joint_cols is not None:
-            # No `mj_step1` ran (module doc): the positions and velocities of this state are
-            # qpos and qvel, which the joint sensors copy; the rest still holds step i-1's.
-            r = rows[i]
-            r[:] = sd
-            for dst, src in self._joint_copy:
-                r[dst] = src
-            sd = r
-        else:
-            rows[i] = sd
-        kernel = self._kernel
-        if k and kernel is not None:
-            gap = np.dot(rows[i - spt + 1:i + 1], self._gap_w)
-            gap += self._gap0
-            lo = i - spt + 1
-            xi = kernel(self._law(gap), self.xi_raw[lo:i + 1], self.xi_meas[lo:i + 1],
-                        self.xi_filt[lo:i + 1])
-        else:
-            lo = i - spt + 1
-            j0 = lo if lo >= 0 else 0
-            block = rows[lo:i + 1] if lo >= 0 else np.repeat(rows[i:i + 1], spt, axis=0)
-            raw, measured, filtered = self._sense(self.sensor_law.object_output_V(
-                self._gaps(block)))
-            n_new = i + 1 - j0
-            self.xi_raw[j0:i + 1] = raw[-n_new:]
-            self.xi_meas[j0:i + 1] = measured[-n_new:]
-            self.xi_filt[j0:i + 1] = filtered[-n_new:]
-            xi = float(filtered[-1])
-        self._xi_done = i + 1
-        f_p = self.vf.update(xi)
-        t = i * self.dt
-        c = self.cols
-        row = sd.tolist()
-        compression = -row[c.force_x]  # the previous step's force, see module doc
-        self._obstacle_program(compression, t)
-        x_d, v_d, a_d = self.trajectory(t)
-        obs = Observation(t, s * row[c.plant_q], s * row[c.plant_v], -compression, f_p, xi,
-                          x_d, v_d, a_d, self.contact)
-        self.observation = obs
-        self.f_p_N = f_p
-        return obs
-
-    def _tick_act(self, obs: Observation) -> None:
-        """The tick's acting half: the controller, the plant's driver command, the record."""
-        ctl = self.controller
-        cmd: Command = ctl.step(obs, self.period)
-        drv = self.plant_driver
-        mode = cmd.mode
-        if mode != drv.mode:
-            drv.set_mode(mode)
-        drv.apply(self.s * cmd.value, self.period)
-        rec = (obs.t_s, obs.xi_V, self.vf.xi_dot_over_xi_1_s, obs.f_p_N, obs.f_c_N, obs.x_d_m,
-               cmd.value, int(mode), int(self.obstacle_driver.mode),
-               1.0 if self.contact else 0.0)
-        parts = self._chain_parts
-        if parts is not None:
-            for p in parts:
-                rec += (p.x, p.v, p.a)
-        elif self._n_part_cols:
-            sig = ctl.signals()
-            getter = self._part_getter
-            rec += getter(sig) if getter is not None else (sig[self._part_cols[0]],)
-        self._pending.append(rec)
-        k = self._k
-        if self.rays_every and k % self.rays_every == 0:
-            if self._joint_cols is not None:  # the rays need this state's kinematics, which
-                mujoco.mj_kinematics(self.rig.model, self.rig.data)  # mj_step recomputes
-            self._ray_log.append((obs.t_s, self.pr.cast()))
-        self._k = k + 1
+    def _sense_block(self, i: int) -> float:
+        """The first tick's (or, without a block kernel, every tick's) samples through the
+        signal chain's `process`; the last filtered sample. The first tick's block repeats
+        the initial state (there was none before t = 0)."""
+        spt, rows = self.spt, self._rows
+        lo = i - spt + 1
+        j0 = lo if lo >= 0 else 0
+        block = rows[lo:i + 1] if lo >= 0 else np.repeat(rows[i:i + 1], spt, axis=0)
+        raw, measured, filtered = self._sense(self.sensor_law.object_output_V(self._gaps(block)))
+        n_new = i + 1 - j0
+        self.xi_raw[j0:i + 1] = raw[-n_new:]
+        self.xi_meas[j0:i + 1] = measured[-n_new:]
+        self.xi_filt[j0:i + 1] = filtered[-n_new:]
+        return float(filtered[-1])
 
     # -- the reference loop's callback -----------------------------------------------------------
     def _callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
@@ -916,7 +873,6 @@ class Simulation:
         m, d, spt, n_steps = self.rig.model, self.rig.data, self.spt, self.n_steps
         step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
         sense, act = self._tick_sense, self._tick_act
-        fast = self._make_fast_tick()
         guard_tick, dt, half_dt = self._guard.tick, self.dt, 0.5 * self.dt
         hist, index, rows = self._hist, self._history_index, self._rows
         first = self._ticks_done
@@ -928,10 +884,7 @@ class Simulation:
                 if split:
                     step1(m, d)
                 try:
-                    if fast is not None:
-                        fast()
-                    else:
-                        act(sense())
+                    act(sense())
                 except BaseException:
                     self._fail_in_tick(i)
                     raise
