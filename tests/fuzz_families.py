@@ -309,6 +309,15 @@ def env_case(seed: int, tmp: Path) -> str:
         kwargs["action_limit_N"] = rng.choice(BAD_NUMBERS)
     if rng.random() < 0.1:
         kwargs["render_mode"] = rng.choice(["human", "rgb_array", 3, None])
+    if rng.random() < 0.3:  # the residual action and its options
+        kwargs["action"] = rng.choice(["residual", "force", "gain", 1, None])
+        kwargs["normalize"] = rng.choice([True, False, "yes", 1])
+        kwargs["fp_limit_N"] = rng.choice(BAD_NUMBERS + [None, 20.0, "20"])
+        kwargs["residual_limit_N"] = rng.choice(BAD_NUMBERS + [10.0])
+    if rng.random() < 0.2:
+        kwargs["retreat_free_m"] = rng.choice(BAD_NUMBERS + [0.1, 0.3, 0.31])
+    if rng.random() < 0.2:
+        kwargs["episodes"] = rng.choice(["varied", "fixed", "random", 0])
     env = None
 
     def refused(e: BaseException) -> str:
