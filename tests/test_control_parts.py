@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -214,6 +213,6 @@ def test_observation_and_command_are_frozen():
     cmd = Command(DriverMode.FORCE, 1.0)
     with pytest.raises(AttributeError):  # a NamedTuple's fields cannot be set
         obs.x_m = 1.0  # type: ignore[misc]
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):  # Command too
         cmd.value = 2.0  # type: ignore[misc]
     assert not hasattr(obs, "__dict__")  # slots

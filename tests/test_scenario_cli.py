@@ -102,14 +102,19 @@ def test_an_interrupted_run_leaves_a_readable_log_marked_incomplete(tmp_path, mo
     from paci_mujoco.record.mcap_log import read_mcap
     from paci_mujoco.sim import loop as sim
 
-    original = sim.Simulation._obstacle_program
+    original = sim.Simulation._make_obstacle_program
 
-    def interrupt(self, compression_N, t):
-        if t > 0.05:
-            raise KeyboardInterrupt
-        return original(self, compression_N, t)
+    def make(self):  # the obstacle's program, made once per trial, raises at 50 ms
+        program = original(self)
 
-    monkeypatch.setattr(sim.Simulation, "_obstacle_program", interrupt)
+        def interrupt(compression_N, t):
+            if t > 0.05:
+                raise KeyboardInterrupt
+            program(compression_N, t)
+
+        return interrupt
+
+    monkeypatch.setattr(sim.Simulation, "_make_obstacle_program", make)
     log = tmp_path / "run.mcap"
     log.write_bytes(b"a previous complete log")
     rc = cli.main(["run", str(SCENARIO_DIR / "situation_c.toml"), "--trials", "1",

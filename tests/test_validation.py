@@ -293,14 +293,19 @@ def test_an_interrupted_multi_trial_run_keeps_the_earlier_complete_set(tmp_path,
 
     for k in range(3):
         (tmp_path / f"run_trial{k}.mcap").write_bytes(b"old complete")
-    original = sim.Simulation._obstacle_program
+    original = sim.Simulation._make_obstacle_program
 
-    def interrupt(self, compression_N, t):  # Ctrl-C in the middle of the second trial
-        if self.seed == 201 and t > 0.05:
-            raise KeyboardInterrupt
-        return original(self, compression_N, t)
+    def make(self):  # Ctrl-C in the middle of the second trial
+        program = original(self)
 
-    monkeypatch.setattr(sim.Simulation, "_obstacle_program", interrupt)
+        def interrupt(compression_N, t):
+            if self.seed == 201 and t > 0.05:
+                raise KeyboardInterrupt
+            program(compression_N, t)
+
+        return interrupt
+
+    monkeypatch.setattr(sim.Simulation, "_make_obstacle_program", make)
     monkeypatch.chdir(tmp_path)
     rc = cli.main(["run", str(PACIC), "--trials", "3", "--set", "scenario.duration_s=0.1",
                    "--set", "scenario.seed=200", "--mcap", "run.mcap"])

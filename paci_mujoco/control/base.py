@@ -7,7 +7,6 @@ stage's +x axis.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
 import sys
@@ -58,10 +57,10 @@ class Observation(NamedTuple):
     contact: bool
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class Command:
+class Command(NamedTuple):
     """What the motor driver is told: a mode and a value (N for FORCE, m for POSITION, m/s for
-    VELOCITY)."""
+    VELOCITY). Immutable; a NamedTuple, as `Observation`, because every tick builds one (a
+    frozen dataclass costs three times as much)."""
 
     mode: DriverMode
     value: float

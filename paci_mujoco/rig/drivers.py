@@ -53,6 +53,9 @@ INTEGRAL_OFF_S = 0.9999
 # "on" (the slew state must exist at every gain setting: it is part of the activation layout).
 _NO_SLEW_M_S = 1.0e3
 _MIN_SLEW_M_S = 1.0e-12
+# The modes as module constants: an Enum member looked up on its class costs 0.2 us, and
+# `apply` runs twice a tick.
+_FORCE, _POSITION = DriverMode.FORCE, DriverMode.POSITION
 _TINY_KI = 1.0e-12  # the integral state must exist too; ki = 0 would change the layout
 
 # Actuation-state order of MuJoCo's dcmotor with slewmax > 0, ki > 0 and an inductance.
@@ -205,9 +208,9 @@ class MotorDriver:
         ctrl, c = self._ctrl, self._c
         self.command = value
         mode = self.mode
-        if mode is DriverMode.FORCE:
+        if mode is _FORCE:
             ctrl[self._cm] = value
-        elif mode is DriverMode.POSITION:
+        elif mode is _POSITION:
             prev = value if self._ref_prev is None else self._ref_prev
             v_ff = self._ff * (value - prev) / dt_s
             self._ff_sum += v_ff * dt_s
@@ -217,7 +220,9 @@ class MotorDriver:
             ctrl[c + 2] = self._kv_inv_ti * (self._ff_sum - (value - self._x0))
         else:
             s = float(self._act_v[self._act + _ACT_SLEW])
-            slew = max(abs(value), _MIN_SLEW_M_S)
+            slew = -value if value < 0.0 else value  # max(abs(value), _MIN_SLEW_M_S)
+            if slew < _MIN_SLEW_M_S:
+                slew = _MIN_SLEW_M_S
             if slew != self._slew:
                 self._dynprm[7] = self._slew = slew
             ctrl[c] = s + value * dt_s  # reached at the next tick: s ramps at v_ref

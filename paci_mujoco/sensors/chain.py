@@ -27,6 +27,7 @@ from paci_mujoco.sensors.butter import butter_lowpass_sos, sosfilt, sosfilt_zi
 
 __all__ = [
     "AdditiveNoise",
+    "BlockPlan",
     "ButterworthLowPass",
     "Calibration",
     "DarkCurrent",
@@ -457,16 +458,12 @@ class SignalChain:
         for stage in self.stages:
             stage.reset()
 
-    def block_kernel(self, block_len: int, offset_V: float, max_obj_V: float | None = None):
-        """A lean form of `process` for the simulation's 1 kHz tick, or None.
-
-        For the rig's chain (dark -> [noise] -> [ADC] -> calibration -> block low-pass of
-        `block_len`), returns ``kernel(obj, raw_out, meas_out, filt_out) -> float``: the same
-        floating-point operations as ``raw = obj + offset_V`` followed by `process(raw)`, in the
-        same order, on the same stage state, but written into the caller's arrays (views of
-        `block_len` samples) with no temporaries and no per-stage calls. It returns the last
-        filtered sample. It may be used only once the low-pass has its state (after the first
-        `process`); blocks of any other length go through `process`.
+    def block_plan(self, block_len: int, offset_V: float,
+                   max_obj_V: float | None = None) -> BlockPlan | None:
+        """The rig's chain (dark -> [noise] -> [ADC] -> calibration -> block low-pass of
+        `block_len`) as the constants of its per-tick arithmetic, or None for any other chain.
+        `block_kernel` and the simulation's compiled tick (paci_mujoco.sim.compiled) both run
+        from it, so the two cannot disagree on what the chain is.
 
         `max_obj_V` bounds |obj| (the tabulated law's largest output; None: no bound). With the
         noise drawn ahead, the ADC's clipping is then skipped where no sample can reach full
@@ -485,7 +482,36 @@ class SignalChain:
         cal, lp = take(Calibration), take(ButterworthLowPass)
         if None in (dark, cal, lp) or k != len(st) or lp.block_len != block_len:
             return None
-        n, nz = int(block_len), lp._nz
+        off, dark_V = float(offset_V), dark.offset_V
+        q_lsb = q_inv = q_max = q_fs = None
+        if quant is not None:
+            q_lsb, q_inv, q_max, q_fs = quant.lsb_V, quant._inv_lsb, quant._max_code, \
+                quant.full_scale_V
+        clip = q_max is not None
+        if clip and max_obj_V is not None:
+            pool = noise._pool[noise._next:] if noise is not None else np.zeros(1)
+            bound = (abs(max_obj_V) + abs(off) + abs(dark_V) + float(np.max(np.abs(pool)))) \
+                * q_inv * (1.0 + 1e-9) + 1.0
+            clip = not bound < q_max
+        return BlockPlan(n=int(block_len), offset_V=off, dark_V=dark_V, noise=noise,
+                         q_lsb=q_lsb, q_inv=q_inv, q_max=q_max, q_fs=q_fs, clip=clip,
+                         subtract_V=cal.subtract_V, residual_V=cal.residual_V, low_pass=lp)
+
+    def block_kernel(self, block_len: int, offset_V: float, max_obj_V: float | None = None):
+        """A lean form of `process` for the simulation's 1 kHz tick, or None.
+
+        For the rig's chain (`block_plan`), returns ``kernel(obj, raw_out, meas_out, filt_out)
+        -> float``: the same floating-point operations as ``raw = obj + offset_V`` followed by
+        `process(raw)`, in the same order, on the same stage state, but written into the
+        caller's arrays (views of `block_len` samples) with no temporaries and no per-stage
+        calls. It returns the last filtered sample. It may be used only once the low-pass has
+        its state (after the first `process`); blocks of any other length go through `process`.
+        """
+        plan = self.block_plan(block_len, offset_V, max_obj_V)
+        if plan is None:
+            return None
+        n, lp, noise = plan.n, plan.low_pass, plan.noise
+        nz = lp._nz
         x = np.empty(n)
         v, m = lp._v, lp._m  # the filter's own state vector and block matrix (updated in place)
         vz, vu = v[:nz], v[nz:]
@@ -493,19 +519,9 @@ class SignalChain:
         rz, ry = res[:nz], res[nz:]
         add, mul, sub, dot, copyto = np.add, np.multiply, np.subtract, np.dot, np.copyto
         rint, minimum, maximum = np.rint, np.minimum, np.maximum
-        off, dark_V = float(offset_V), dark.offset_V
-        sub_V, res_V = cal.subtract_V, cal.residual_V
-        q_lsb = q_inv = q_max = q_fs = None
-        if quant is not None:
-            q_lsb, q_inv, q_max, q_fs = quant.lsb_V, quant._inv_lsb, quant._max_code, \
-                quant.full_scale_V
-
-        clip = q_max is not None
-        if clip and max_obj_V is not None:
-            pool = noise._pool[noise._next:] if noise is not None else np.zeros(1)
-            bound = (abs(max_obj_V) + abs(off) + abs(dark_V) + float(np.max(np.abs(pool)))) \
-                * q_inv * (1.0 + 1e-9) + 1.0
-            clip = not bound < q_max
+        off, dark_V, sub_V, res_V = plan.offset_V, plan.dark_V, plan.subtract_V, plan.residual_V
+        q_lsb, q_inv, q_max, q_fs = plan.q_lsb, plan.q_inv, plan.q_max, plan.q_fs
+        clip = plan.clip
         pool = noise._pool if noise is not None else None
         pool_end = pool.shape[0] - n if noise is not None else 0
 
@@ -545,6 +561,28 @@ class SignalChain:
             return float(ry[n - 1])
 
         return kernel
+
+
+@dataclass(frozen=True)
+class BlockPlan:
+    """The rig's signal chain as constants (`SignalChain.block_plan`): per sample,
+    ``raw = obj + offset_V``, ``x = raw + dark_V``, ``x = noise + x`` (the noise stage's pool,
+    if any), the ADC (``rint(x * q_inv)``, clipped to +-q_max where `clip`, times q_lsb; or,
+    without codes, clipped to +-q_fs), ``meas = x - subtract_V`` (``+ residual_V`` where not
+    zero), then the low-pass's lifted block product on its own state."""
+
+    n: int
+    offset_V: float
+    dark_V: float
+    noise: AdditiveNoise | None
+    q_lsb: float | None
+    q_inv: float | None
+    q_max: float | None
+    q_fs: float | None
+    clip: bool
+    subtract_V: float
+    residual_V: float
+    low_pass: ButterworthLowPass
 
 
 @dataclass(frozen=True, kw_only=True)

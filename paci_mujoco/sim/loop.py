@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -367,6 +368,7 @@ class Simulation:
                              f"{obstacle_start_s!r}")
         self.obstacle_start_s = None if obstacle_start_s is None else float(obstacle_start_s)
         self._obstacle_spec = sc.obstacle
+        self._obstacle_program = self._make_obstacle_program()
         self._alloc()
         if not self.reference_loop:
             self._init_history_loop()
@@ -441,7 +443,19 @@ class Simulation:
         if noise is not None:  # the whole trial's noise drawn now, the same stream
             noise.reserve(self.n_steps + 2 * spt)
         self._kernel = self.chain.block_kernel(self.spt, self._plate_V, max_obj)
+        from paci_mujoco.sim import compiled
+
+        self._compiled_sense, self.compiled_tick_reason = compiled.sensing(self) \
+            if self._kernel is not None else (None, "the signal chain is not the rig's")
+        self._copy_due = 0  # rows of the last tick's steps the next compiled sensing copies
         self._make_tick_halves()
+
+    @property
+    def compiled_tick(self) -> bool:
+        """True while the tick's sensing runs compiled (paci_mujoco.sim.compiled: Numba, the
+        `fast` extra); False where it runs the NumPy path (`compiled_tick_reason` says why).
+        Both give the same values, bit for bit."""
+        return getattr(self, "_compiled_sense", None) is not None
 
     def _history_index(self, count: int) -> np.ndarray:
         """Indices into `MjData.history` of the last `count` samples of every sensor, shaped
@@ -507,30 +521,54 @@ class Simulation:
         m, d = self.rig.model, self.rig.data
         dot = np.dot
 
+        fused = self._compiled_sense
+        stock_vf = fused is not None and fused.uses_stock_virtual_force
+        vf_own = vars(vf) if hasattr(vf, "__dict__") else {}
+
         def sense() -> Observation:
+            nonlocal fused
             k = self._k
             i = k * spt
-            r = rows[i]
-            r[:] = sd
-            if copies is not None:
-                for dst, src in copies:
-                    r[dst] = src
-            if k and kernel is not None:
-                lo = i - spt + 1
-                gap = dot(rows[lo:i + 1], gap_w)
-                gap += gap0
-                xi = kernel(law(gap), xi_raw[lo:i + 1], xi_meas[lo:i + 1], xi_filt[lo:i + 1])
+            due, self._copy_due = self._copy_due, 0
+            if k and fused is not None:
+                # the stock virtual force is updated in the compiled call, unless it has an
+                # `update` of its own (patched on the instance)
+                vf_on = stock_vf and vf._prev_V is not None and "update" not in vf_own
+                out = fused(i, due, vf_on)
             else:
-                xi = general(i)
+                out = None
+            if out is not None:  # the compiled form of the lines below (compiled.py)
+                xi, _, f_p, _, force, x, v = out
+                if not vf_on:
+                    f_p = vf.update(xi)
+            else:
+                if k and fused is not None:  # the noise was drawn anew: NumPy from here on
+                    fused = self._compiled_sense = None
+                if due:
+                    self._copy_history(i - due, due)
+                r = rows[i]
+                r[:] = sd
+                if copies is not None:
+                    for dst, src in copies:
+                        r[dst] = src
+                if k and kernel is not None:
+                    lo = i - spt + 1
+                    gap = dot(rows[lo:i + 1], gap_w)
+                    gap += gap0
+                    xi = kernel(law(gap), xi_raw[lo:i + 1], xi_meas[lo:i + 1],
+                                xi_filt[lo:i + 1])
+                else:
+                    xi = general(i)
+                f_p = vf.update(xi)
+                row = r.tolist()
+                force, x, v = row[fx], row[pq], row[pv]
             self._xi_done = i + 1
-            f_p = vf.update(xi)
             t = i * dt
-            row = r.tolist()
-            compression = -row[fx]  # the previous step's force, see module doc
+            compression = -force  # the previous step's force, see module doc
             program(compression, t)
             x_d, v_d, a_d = trajectory(t)
-            obs = Observation(t, s * row[pq], s * row[pv], -compression, f_p, xi, x_d, v_d,
-                              a_d, self.contact)
+            obs = Observation(t, s * x, s * v, -compression, f_p, xi, x_d, v_d, a_d,
+                              self.contact)
             self.observation = obs
             self.f_p_N = f_p
             return obs
@@ -648,24 +686,34 @@ class Simulation:
         measured, filtered = self.chain.process(raw)
         return raw, measured, filtered
 
-    def _obstacle_program(self, compression_N: float, t: float) -> None:
-        """Velocity mode until contact is detected, then force mode; or hold in position mode."""
-        o, drv = self._obstacle_spec, self.obstacle_driver
-        if not self.contact and compression_N > o.contact_threshold_N:
-            self.contact, self.contact_tick_time_s = True, t
-        if o.mode == "hold":
-            mode, value = DriverMode.POSITION, self._obstacle_hold_q
-        elif self.contact:
-            mode, value = DriverMode.FORCE, self.s * o.force_after_contact_N
-        else:
-            mode, value = DriverMode.VELOCITY, self.s * o.speed_m_s
-            t0 = self.obstacle_start_s
-            if t0 is not None and t < t0 + OBSTACLE_RAMP_S:  # a delayed start (constructor)
-                u = min(max((t - t0) / OBSTACLE_RAMP_S, 0.0), 1.0)
-                value *= u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
-        if drv.mode != mode:
-            drv.set_mode(mode)
-        drv.apply(value, self.period)
+    def _make_obstacle_program(self) -> Callable[[float, float], None]:
+        """The obstacle's program, `program(compression_N, t)` each tick: velocity mode until
+        contact is detected, then force mode; or hold in position mode. A closure over the
+        scenario's (frozen) values, made once."""
+        o, drv, period = self._obstacle_spec, self.obstacle_driver, self.period
+        hold, threshold = o.mode == "hold", o.contact_threshold_N
+        force_value, speed_value = self.s * o.force_after_contact_N, self.s * o.speed_m_s
+        t0 = self.obstacle_start_s
+        ramp_end = -math.inf if t0 is None else t0 + OBSTACLE_RAMP_S
+        position, force, velocity = DriverMode.POSITION, DriverMode.FORCE, DriverMode.VELOCITY
+
+        def program(compression_N: float, t: float) -> None:
+            if not self.contact and compression_N > threshold:
+                self.contact, self.contact_tick_time_s = True, t
+            if hold:
+                mode, value = position, self._obstacle_hold_q
+            elif self.contact:
+                mode, value = force, force_value
+            else:
+                mode, value = velocity, speed_value
+                if t < ramp_end:  # a delayed start (constructor)
+                    u = min(max((t - t0) / OBSTACLE_RAMP_S, 0.0), 1.0)
+                    value *= u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+            if drv.mode != mode:
+                drv.set_mode(mode)
+            drv.apply(value, period)
+
+        return program
 
     # -- running ---------------------------------------------------------------------------------
     @property
@@ -877,10 +925,11 @@ class Simulation:
         hist, index, rows = self._hist, self._history_index, self._rows
         first = self._ticks_done
         split = self._joint_cols is None
+        last = stop - 1
         try:
             for k in range(first, stop):
                 i = k * spt
-                count = min(spt, n_steps - i)
+                count = spt if i + spt <= n_steps else n_steps - i
                 if split:
                     step1(m, d)
                 try:
@@ -897,11 +946,17 @@ class Simulation:
                 t_end = (i + count) * dt
                 if abs(d.time - t_end) > half_dt:  # the guard's own test (DivergenceGuard.tick)
                     guard_tick(d, t_end)
-                hist.take(index(count), out=rows[i:i + count], mode="clip")  # _copy_history
+                if k < last and self._compiled_sense is not None:
+                    self._copy_due = count  # the next tick's compiled sensing copies them
+                else:
+                    hist.take(index(count), out=rows[i:i + count], mode="clip")  # _copy_history
                 self._i = i + count
                 self._ticks_done = k + 1
         except BaseException:
             self._state = "failed"
+            if self._copy_due:  # stopped between a tick's steps and the next tick
+                due, self._copy_due = self._copy_due, 0
+                self._copy_history(self._i - due, due)
             raise
         return self._ticks_done - first
 
