@@ -369,6 +369,8 @@ class Simulation:
         self.obstacle_start_s = None if obstacle_start_s is None else float(obstacle_start_s)
         self._obstacle_spec = sc.obstacle
         self._obstacle_program = self._make_obstacle_program()
+        self._compiled_sense, self.compiled_tick_reason = None, "the reference loop"
+        self._copy_due = 0  # rows of the last tick's steps the next compiled sensing copies
         self._alloc()
         if not self.reference_loop:
             self._init_history_loop()
@@ -447,7 +449,6 @@ class Simulation:
 
         self._compiled_sense, self.compiled_tick_reason = compiled.sensing(self) \
             if self._kernel is not None else (None, "the signal chain is not the rig's")
-        self._copy_due = 0  # rows of the last tick's steps the next compiled sensing copies
         self._make_tick_halves()
 
     @property
@@ -455,7 +456,7 @@ class Simulation:
         """True while the tick's sensing runs compiled (paci_mujoco.sim.compiled: Numba, the
         `fast` extra); False where it runs the NumPy path (`compiled_tick_reason` says why).
         Both give the same values, bit for bit."""
-        return getattr(self, "_compiled_sense", None) is not None
+        return self._compiled_sense is not None
 
     def _history_index(self, count: int) -> np.ndarray:
         """Indices into `MjData.history` of the last `count` samples of every sensor, shaped
@@ -483,6 +484,14 @@ class Simulation:
     def _copy_history(self, i: int, count: int) -> None:
         """Rows i ... i + count - 1 (each state's full sensor row) from the sensor history."""
         self._hist.take(self._history_index(count), out=self._rows[i:i + count], mode="clip")
+
+    def _sync_rows(self) -> None:
+        """The rows of the last tick's steps where their copy was left to the next tick's
+        compiled sensing (`_copy_due`): before anything reads the rows."""
+        due = self._copy_due
+        if due:
+            self._copy_due = 0
+            self._copy_history(self._i - due, due)
 
     def _flush_ctrl(self) -> None:
         pending = getattr(self, "_pending", None)
@@ -864,13 +873,17 @@ class Simulation:
         except BaseException:
             self._state = "failed"
             raise
-        self._copy_history(i, count)
         self._i = i + count
         self._ticks_done = k + 1
+        if self._compiled_sense is not None and self._ticks_done < self.n_ticks:
+            self._copy_due = count  # the next tick's compiled sensing copies them
+        else:
+            self._copy_history(i, count)
         if self.on_chunk is not None and (
                 self._ticks_done - self._chunk_from >= self.chunk_ticks
                 or self._ticks_done == self.n_ticks):
             a, self._chunk_from = self._chunk_from, self._ticks_done
+            self._sync_rows()
             self.on_chunk(self, a, self._ticks_done)
 
     def _fail_in_tick(self, i: int) -> None:
@@ -985,6 +998,7 @@ class Simulation:
 
     def _finish_sensor(self) -> None:
         """Run the signal chain over the samples after the last tick (no control acts on them)."""
+        self._sync_rows()
         a, b = self._xi_done, min(self._i, self.n_steps)
         if b <= a:
             return
@@ -997,6 +1011,7 @@ class Simulation:
         return self.result(complete=False)
 
     def result(self, complete: bool | None = None) -> SimResult:
+        self._sync_rows()
         # Rows the signal chain has processed (all of them once the run is complete).
         c, n = self.cols, min(self._xi_done, self.n_steps)
         rows = self._rows
