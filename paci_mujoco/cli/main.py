@@ -557,7 +557,9 @@ def cmd_bench(a) -> int:
     from paci_mujoco.scale.bench import run_bench
 
     d = run_bench(repeats=a.repeats)
-    print(json_line(d) if a.json else "\n".join(f"{k}: {v:.4g}" for k, v in d.items()))
+    print(json_line(d) if a.json else "\n".join(
+        f"{k}: {v:.4g}" if isinstance(v, float | int) and not isinstance(v, bool) else f"{k}: {v}"
+        for k, v in d.items() if v != ""))
     return 0
 
 

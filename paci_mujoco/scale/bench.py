@@ -13,6 +13,9 @@ with the impact). Each round times, one after the other, on freshly built rigs:
 - **4 envs**: four Gymnasium envs of the scenario stepping in one process (a `SyncVectorEnv`,
   the paper's f_p as the policy), one episode each; its ratio is four bare runs' time over it.
 
+`compiled_tick` says whether the closed loop's sensing ran compiled (Numba, the `fast`
+extra: paci_mujoco.sim.compiled) or on the NumPy path, and `compiled_tick_reason` why not.
+
 Every figure is CPU time of this process (`time.process_time`, all its threads), so other load
 on the machine changes it less than wall time. The rounds are interleaved so that drift (other
 load, frequency changes) hits every variant alike. Ratios are bare time / variant time within
@@ -230,4 +233,9 @@ def run_bench(repeats: int = 5, duration_s: float | None = None, *, rerun: bool 
         out.update(sensor_costs_us())
     out["repeats"] = repeats
     out["simulated_s"] = n * timestep_s
+    from paci_mujoco.sim.loop import Simulation
+
+    probe = Simulation(sc)  # which sensing the closed loop ran (paci_mujoco.sim.compiled)
+    out["compiled_tick"] = probe.compiled_tick
+    out["compiled_tick_reason"] = probe.compiled_tick_reason
     return out
