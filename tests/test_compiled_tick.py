@@ -146,14 +146,35 @@ def test_env_ticks_with_the_compiled_sensing_match_the_numpy_path(monkeypatch):
     assert np.array_equal(on, off)
 
 
-def test_off_by_the_environment_variable(monkeypatch):
-    for value in ("0", "off", "FALSE", " no "):
+def test_the_environment_variable_sets_the_mode(monkeypatch):
+    for value, want in (("0", "off"), ("off", "off"), ("FALSE", "off"), (" no ", "off"),
+                        ("1", "on"), ("On", "on"), ("yes", "on"), ("", "auto"),
+                        ("whatever", "auto")):
         monkeypatch.setenv(compiled.ENV, value)
-        assert not compiled.enabled()
-    monkeypatch.setenv(compiled.ENV, "1")
-    assert compiled.enabled()
+        assert compiled.mode() == want, value
+        assert compiled.enabled() == (want != "off")
     monkeypatch.delenv(compiled.ENV)
-    assert compiled.enabled()
+    assert compiled.mode() == "auto"
+    previous = compiled.force("off")
+    try:
+        assert compiled.mode() == "off"
+    finally:
+        compiled.force(previous)
+    with pytest.raises(ValueError, match="mode must be"):
+        compiled.force("sometimes")
+
+
+def test_auto_compiles_once_the_process_has_run_enough_ticks(monkeypatch):
+    """Loading Numba costs a process about a second: "auto" waits for AUTO_AFTER_TICKS."""
+    monkeypatch.delenv(compiled.ENV, raising=False)
+    monkeypatch.setattr(compiled, "_ticks_seen", 0)
+    sc = load_scenario(SCENARIO_DIR / "table3_position_mode.toml", SHORT)
+    first = Simulation(sc)
+    assert not first.compiled_tick and first.compiled_tick_reason.startswith("auto")
+    monkeypatch.setattr(compiled, "_ticks_seen", compiled.AUTO_AFTER_TICKS)
+    later = Simulation(sc)
+    assert later.compiled_tick, later.compiled_tick_reason
+    _assert_same(later.run(), first.run())
 
 
 _floats = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)

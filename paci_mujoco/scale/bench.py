@@ -15,6 +15,8 @@ with the impact). Each round times, one after the other, on freshly built rigs:
 
 `compiled_tick` says whether the closed loop's sensing ran compiled (Numba, the `fast`
 extra: paci_mujoco.sim.compiled) or on the NumPy path, and `compiled_tick_reason` why not.
+Unless PACI_MUJOCO_JIT is set, bench compiles from the first run (a long run's state; "auto"
+would only from the 20th), so that its figures are a long run's.
 
 Every figure is CPU time of this process (`time.process_time`, all its threads), so other load
 on the machine changes it less than wall time. The rounds are interleaved so that drift (other
@@ -175,6 +177,19 @@ def run_bench(repeats: int = 5, duration_s: float | None = None, *, rerun: bool 
     """`repeats` interleaved rounds; medians with min and max (see the module doc). `envs`
     > 0 adds the variant of that many Gymnasium envs stepping in one process (`_envs_s`; its
     ratio is `envs` bare runs' time over theirs), where gymnasium is installed."""
+    from paci_mujoco.sim import compiled
+
+    previous = compiled.force("on") if compiled.mode() == "auto" else compiled.force(
+        compiled.mode())  # "auto" becomes "on": the loop as a long run sees it
+    try:
+        return _run_bench(repeats, duration_s, rerun=rerun, sensor_costs=sensor_costs,
+                          envs=envs)
+    finally:
+        compiled.force(previous)
+
+
+def _run_bench(repeats: int, duration_s: float | None, *, rerun: bool, sensor_costs: bool,
+               envs: int) -> dict:
     sc = _scenario(duration_s)
     traj = record_trajectory(sc)
     n = traj["n_steps"]

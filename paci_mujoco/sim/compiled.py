@@ -9,7 +9,10 @@ the same values (tests/test_compiled_tick.py compares every array of whole runs 
 
 It is used when all of these hold, and the NumPy path otherwise:
 
-- Numba imports and ``PACI_MUJOCO_JIT`` is not ``0`` (``off``, ``false``, ``no``);
+- Numba imports, and ``PACI_MUJOCO_JIT`` is ``1`` (``on``, ``true``, ``yes``), or unset (auto)
+  and this process has already simulated `AUTO_AFTER_TICKS` ticks (loading Numba costs a
+  process 0.5-1 s once, which a single short run would not earn back); ``0`` (``off``,
+  ``false``, ``no``) never;
 - the sensor law is the rig's photoreflector table and the chain is the rig's
   (`SignalChain.block_plan`);
 - Numba's matrix-vector products give the bits of NumPy's on this machine (one check per
@@ -32,15 +35,58 @@ import numpy as np
 
 ENV = "PACI_MUJOCO_JIT"
 _OFF = ("0", "off", "false", "no")
+_ON = ("1", "on", "true", "yes")
+# Loading Numba and the cached kernels costs a process 0.5-1 s once; the compiled tick saves
+# 25-35 us a tick on the project's VM. "auto" therefore compiles only once the process has
+# simulated this many ticks (20 s of rig time: an RL run, a sweep's worker, bench), so that a
+# single `run` does not pay more than it saves.
+AUTO_AFTER_TICKS = 20_000
 _lock = threading.Lock()
 _kernels: Any = None  # the module, False when it cannot be used, None before the first try
 _import_error = ""
 _checked: dict[tuple, bool] = {}
+_ticks_seen = 0  # ticks of the history-loop simulations built in this process so far
+_forced: str | None = None  # force(): a mode that overrides the environment variable
+
+
+def mode() -> str:
+    """"on", "off" or "auto": `force()`'s mode, else ``PACI_MUJOCO_JIT`` (1/on/true/yes,
+    0/off/false/no; unset or anything else: auto)."""
+    if _forced is not None:
+        return _forced
+    value = os.environ.get(ENV, "").strip().lower()
+    return "off" if value in _OFF else ("on" if value in _ON else "auto")
 
 
 def enabled() -> bool:
-    """True unless ``PACI_MUJOCO_JIT`` turns the compiled tick off."""
-    return os.environ.get(ENV, "").strip().lower() not in _OFF
+    """True unless the compiled tick is off (`mode()`)."""
+    return mode() != "off"
+
+
+def force(value: str | None) -> str | None:
+    """Set the mode for this process ("on", "off", "auto"), or None to follow the environment
+    again; returns the forced mode before. `bench` forces "on": it measures the loop as a long
+    run sees it."""
+    global _forced
+    if value not in (None, "on", "off", "auto"):
+        raise ValueError(f"mode must be 'on', 'off', 'auto' or None, got {value!r}")
+    previous, _forced = _forced, value
+    return previous
+
+
+def _wanted(n_ticks: int) -> str:
+    """"" where a simulation of `n_ticks` should run compiled, else why not; counts its ticks."""
+    global _ticks_seen
+    m = mode()
+    with _lock:
+        seen = _ticks_seen
+        _ticks_seen = seen + n_ticks
+    if m == "off":
+        return f"{ENV} is off"
+    if m == "auto" and seen < AUTO_AFTER_TICKS:
+        return (f"auto: compiled once this process has run {AUTO_AFTER_TICKS} ticks ({seen} so "
+                f"far; {ENV}=1 compiles from the first)")
+    return ""
 
 
 def kernels() -> Any:
@@ -93,8 +139,9 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
     nothing, where the noise pool is not the one it was made for (drawn anew): the caller
     then takes the NumPy path from there on.
     """
-    if not enabled():
-        return None, f"{ENV} is off"
+    why = _wanted(sim.n_ticks)
+    if why:
+        return None, why
     if sim.sensor_law is not sim.pr:
         return None, "the sensor law is not the rig's photoreflector table"
     max_obj = float(np.max(np.abs(sim.pr._lut_V)))
