@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
+pytest.importorskip("numba", exc_type=ImportError)  # also a numba that refuses to import
 
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
@@ -58,7 +58,15 @@ CASES = {
     # White at 10 V plus the plate goes over the ADC's +-10 V: the clipping branch
     "adc_clips": ("table3_position_mode", {"sensor.white_contact_V": 10.0,
                                            "obstacle.start_gap_m": 0.02, "controller.gp": 0.0}),
+    # other blocks than 10 samples a tick
+    "20_steps_a_tick": ("table4_pacic", {"scenario.control_rate_hz": 500.0}),
+    "5_steps_a_tick": ("table4_pacic", {"scenario.control_rate_hz": 2000.0}),
+    "2_steps_a_tick": ("table3_position_mode", {"rig.timestep_s": 5.0e-4}),
 }
+# One step a tick: here Numba's product of a 1-row block differs from NumPy's in the last bit,
+# so the self-check refuses it and the NumPy path runs; the bits must match either way.
+ANY_PATH = {"1_step_a_tick": ("table3_position_mode", {"rig.timestep_s": 1.0e-3,
+                                                       "sensor.cutoff_hz": 200.0})}
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -69,6 +77,81 @@ def test_the_compiled_tick_gives_the_numpy_paths_bits(monkeypatch, case):
     assert sim_on.compiled_tick, sim_on.compiled_tick_reason
     assert not sim_off.compiled_tick and compiled.ENV in sim_off.compiled_tick_reason
     _assert_same(on, off)
+
+
+@pytest.mark.parametrize("case", sorted(ANY_PATH))
+def test_whichever_path_runs_it_gives_the_numpy_paths_bits(monkeypatch, case):
+    name, over = ANY_PATH[case]
+    _, on = _run(monkeypatch, True, name, over)
+    _, off = _run(monkeypatch, False, name, over)
+    _assert_same(on, off)
+
+
+def test_the_stock_virtual_force_changed_after_construction_is_honoured(monkeypatch):
+    """A script may re-tune the virtual force of a built simulation, or patch its class."""
+    def tuned(jit):
+        monkeypatch.setenv(compiled.ENV, "1" if jit else "0")
+        sim = Simulation(load_scenario(SCENARIO_DIR / "table3_position_mode.toml", SHORT),
+                         seed=4)
+        sim.vf.gp_N_s *= 3.0
+        sim.vf.xi_floor_V = 0.2
+        return sim, sim.run()
+
+    sim_on, on = tuned(True)
+    _, off = tuned(False)
+    assert sim_on.compiled_tick
+    _assert_same(on, off)
+
+    from paci_mujoco.control.virtual_force import ViscousVirtualForce
+
+    stock = ViscousVirtualForce.update
+    monkeypatch.setattr(ViscousVirtualForce, "update", lambda self, xi: 2.0 * stock(self, xi))
+    sim_on, on = _run(monkeypatch, True, "table3_position_mode", {})
+    _, off = _run(monkeypatch, False, "table3_position_mode", {})
+    assert sim_on.compiled_tick
+    _assert_same(on, off)
+
+
+def test_a_virtual_force_that_raises_leaves_the_same_partial_result(monkeypatch):
+    """The tick's samples count as processed before the virtual force runs (as before the
+    compiled sensing): the partial results of both paths agree."""
+    from paci_mujoco.control.virtual_force import ViscousVirtualForce
+
+    stock = ViscousVirtualForce.update
+
+    def failing(self, xi):
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls == 200:
+            raise RuntimeError("virtual force failed")
+        return stock(self, xi)
+
+    monkeypatch.setattr(ViscousVirtualForce, "update", failing)
+    parts = []
+    for jit in (True, False):
+        monkeypatch.setenv(compiled.ENV, "1" if jit else "0")
+        sim = Simulation(load_scenario(SCENARIO_DIR / "table3_position_mode.toml", SHORT),
+                         seed=4)
+        with pytest.raises(RuntimeError, match="virtual force failed"):
+            sim.run()
+        parts.append(sim.partial_result())
+    _assert_same(*parts)
+    assert len(parts[0].meas["t_s"]) == 199 * 10 + 1
+
+
+def test_a_numba_that_cannot_compile_leaves_the_numpy_path(monkeypatch):
+    class Broken:
+        def dot(self, *a):
+            raise RuntimeError("LLVM is broken")
+
+        sense_block = dot
+
+    monkeypatch.setattr(compiled, "kernels", lambda: Broken())
+    monkeypatch.setattr(compiled, "_checked", {})
+    monkeypatch.setenv(compiled.ENV, "1")
+    sim = Simulation(load_scenario(SCENARIO_DIR / "table3_position_mode.toml", SHORT))
+    assert not sim.compiled_tick
+    assert "numba is not usable (RuntimeError: LLVM is broken)" in sim.compiled_tick_reason
+    sim.run()
 
 
 def test_the_clipping_case_does_clip():
@@ -120,6 +203,20 @@ def test_advancing_in_pieces_keeps_the_rows_up_to_date(monkeypatch):
         for k in ("plant_x_m", "obstacle_x_m", "contact_force_N", "xi_filt_V"):
             assert np.array_equal(part.meas[k], whole.meas[k][:n]), k
     _assert_same(sim.finish(), whole)
+
+    seen = []
+
+    def chunk(s, a, b):  # a live viewer reads the rows between chunks
+        part = s.partial_result()
+        n = len(part.meas["t_s"])
+        seen.append(n)
+        assert np.array_equal(part.meas["contact_force_N"], whole.meas["contact_force_N"][:n])
+        assert np.array_equal(part.meas["plant_effort_N"], whole.meas["plant_effort_N"][:n])
+
+    sim = Simulation(sc, seed=3, on_chunk=chunk, chunk_ticks=13)
+    assert sim.compiled_tick
+    _assert_same(sim.run(), whole)
+    assert len(seen) > 10
 
 
 def test_env_ticks_with_the_compiled_sensing_match_the_numpy_path(monkeypatch):
@@ -181,7 +278,7 @@ _floats = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(_floats, min_size=2, max_size=40, unique=True),
+@given(st.lists(_floats, min_size=2, max_size=40),  # repeated entries too
        st.lists(_floats, min_size=40, max_size=40),
        st.lists(st.one_of(_floats, st.just(math.nan), st.just(math.inf), st.just(-math.inf)),
                 min_size=1, max_size=30),
@@ -191,6 +288,8 @@ def test_interp1_is_numpys_interp(xs, ys, points, data):
     k = compiled.kernels()
     xp = np.array(sorted(xs))
     fp = np.array(ys[:len(xp)])
+    if xp[0] == xp[-1]:
+        xp[-1] += 1.0  # np.interp needs an increasing table (repeats inside are allowed)
     grid = data.draw(st.lists(st.sampled_from(list(xp)), max_size=5))
     x = np.array(points + grid, dtype=float)
     want = np.interp(x, xp, fp)

@@ -137,6 +137,11 @@ class ViscousVirtualForce:
         self.f_p_N = 0.0
 
 
+# The stock update as the module defined it: the compiled tick (paci_mujoco.sim.compiled) does
+# its arithmetic only while the class still has this one.
+STOCK_VISCOUS_UPDATE = ViscousVirtualForce.update
+
+
 class ElasticVirtualForce:
     """The virtual elastic force of the earlier methods: ``f_x = -facing * gain * xi``.
 

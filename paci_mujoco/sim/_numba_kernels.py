@@ -86,7 +86,7 @@ def copy_history(hist, layout, nh, rows, i0, count):
 
 @numba.njit(**_JIT)
 def sense_block(rows, i, sd, qpos, qvel, joints, gap_w, xp, fp, c, flags, pool, j, v, m,
-                raw, meas, filt, vf_on, prev, hist, layout, nh, due):
+                raw, meas, filt, vf_on, prev, vfp, hist, layout, nh, due):
     """One tick's sensing, in this order:
 
     1. the `due` rows before row i from the sensor history (the previous tick's steps,
@@ -101,7 +101,8 @@ def sense_block(rows, i, sd, qpos, qvel, joints, gap_w, xp, fp, c, flags, pool, 
        column): the noise pool from `j`, the low-pass state `v` and block matrix `m`; raw,
        measured and filtered samples written at rows lo ... i;
     5. where `vf_on`, the viscous virtual force's update from `prev` (the previous floored xi)
-       on `c[9:]` = (floor, dt, G_p, low, high, facing, log form).
+       on its parameters as they are now, `vfp` = (floor, dt, G_p, low, high, facing, log
+       form).
 
     Returns (xi, xi_dot / xi, f_p, the floored xi, row i's force, plant position, plant
     velocity); the ratio and f_p are 0 and the floored xi NaN where the virtual force is not
@@ -153,16 +154,17 @@ def sense_block(rows, i, sd, qpos, qvel, joints, gap_w, xp, fp, c, flags, pool, 
     fx, pq, pv = r[flags[5]], r[flags[6]], r[flags[7]]
     if not vf_on:
         return xi, 0.0, 0.0, math.nan, fx, pq, pv
+    floor, dt, gp, low, high, facing, log_form = vfp
     x = xi
-    if x < c[9]:
-        x = c[9]
-    if c[15] != 0.0:
-        ratio = math.log(x / prev) / c[10]
+    if x < floor:
+        x = floor
+    if log_form != 0.0:
+        ratio = math.log(x / prev) / dt
     else:
-        ratio = (x - prev) / (c[10] * x)
-    away = c[11] * ratio
-    if away < c[12]:
-        away = c[12]
-    elif away > c[13]:
-        away = c[13]
-    return xi, ratio, -c[14] * away, x, fx, pq, pv
+        ratio = (x - prev) / (dt * x)
+    away = gp * ratio
+    if away < low:
+        away = low
+    elif away > high:
+        away = high
+    return xi, ratio, -facing * away, x, fx, pq, pv

@@ -47,6 +47,7 @@ _import_error = ""
 _checked: dict[tuple, bool] = {}
 _ticks_seen = 0  # ticks of the history-loop simulations built in this process so far
 _forced: str | None = None  # force(): a mode that overrides the environment variable
+_NO_VF = (1.0,) * 7  # the virtual force's parameters where the compiled call does not update it
 
 
 def mode() -> str:
@@ -153,7 +154,11 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
         return None, _import_error
     lp, noise, n = plan.low_pass, plan.noise, plan.n
     rows = sim._rows
-    if not _same_bits(k, lp._m, sim._gap_w, n):
+    try:
+        same = _same_bits(k, lp._m, sim._gap_w, n)
+    except Exception as e:  # a Numba that imports but cannot compile or load
+        return None, f"numba is not usable ({type(e).__name__}: {e})"
+    if not same:
         return None, "Numba's BLAS products differ from NumPy's on this machine"
     from paci_mujoco.control.virtual_force import ViscousVirtualForce
 
@@ -162,12 +167,10 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
     nan = float("nan")
     vfo = sim.vf
     stock = type(vfo) is ViscousVirtualForce
-    vf_c = (vfo.xi_floor_V, vfo.dt_s, vfo.gp_N_s, vfo._lo_N, vfo._hi_N, float(vfo.facing),
-            1.0 if vfo._log else 0.0) if stock else (nan,) * 7
     c = np.array([plan.offset_V, plan.dark_V, plan.q_inv or nan, plan.q_lsb or nan,
                   plan.q_max if plan.q_max is not None else nan,
                   plan.q_fs if plan.q_fs is not None else nan, plan.subtract_V,
-                  plan.residual_V, sim._gap0, *vf_c])
+                  plan.residual_V, sim._gap0])
     cols = sim.cols
     flags = np.array([n, noise is not None, q_mode, bool(plan.clip), lp._nz, cols.force_x,
                       cols.plant_q, cols.plant_v], dtype=np.int64)
@@ -185,6 +188,12 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
     pool = noise._pool if noise is not None else np.zeros(n)
     pool_len = pool.shape[0]
     block = k.sense_block
+    try:  # load (or compile) it now, on scratch copies of the arrays it will be given
+        block(rows[:n + 1].copy(), n, sd.copy(), qpos.copy(), qvel.copy(), joints, gap_w, xp,
+              fp, c, flags, pool[:2 * n].copy(), 0, v.copy(), mat, np.zeros(n + 1),
+              np.zeros(n + 1), np.zeros(n + 1), False, 0.0, _NO_VF, hist.copy(), layout, nh, 0)
+    except Exception as e:
+        return None, f"numba is not usable ({type(e).__name__}: {e})"
 
     def sense(i: int, due: int, vf_on: bool) -> tuple | None:
         if noise is not None:
@@ -193,9 +202,14 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
                 return None
         else:
             j = 0
+        if vf_on:  # its parameters as they are now (a script may change them mid-run)
+            prev = vfo._prev_V
+            vfp = (vfo.xi_floor_V, vfo.dt_s, vfo.gp_N_s, vfo._lo_N, vfo._hi_N,
+                   float(vfo.facing), 1.0 if vfo._log else 0.0)
+        else:
+            prev, vfp = 0.0, _NO_VF
         out = block(rows, i, sd, qpos, qvel, joints, gap_w, xp, fp, c, flags, pool, j, v, mat,
-                    raw, meas, filt, vf_on, vfo._prev_V if vf_on else 0.0, hist, layout, nh,
-                    due)
+                    raw, meas, filt, vf_on, prev, vfp, hist, layout, nh, due)
         if noise is not None:
             noise._next = j + n
         if vf_on:

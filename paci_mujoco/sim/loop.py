@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -533,28 +532,36 @@ class Simulation:
         fused = self._compiled_sense
         stock_vf = fused is not None and fused.uses_stock_virtual_force
         vf_own = vars(vf) if hasattr(vf, "__dict__") else {}
+        vf_type = type(vf)
+        from paci_mujoco.control.virtual_force import STOCK_VISCOUS_UPDATE as stock_update
 
         def sense() -> Observation:
             nonlocal fused
             k = self._k
             i = k * spt
-            due, self._copy_due = self._copy_due, 0
+            due = self._copy_due  # cleared once copied: an interrupt before leaves it due
             if k and fused is not None:
-                # the stock virtual force is updated in the compiled call, unless it has an
-                # `update` of its own (patched on the instance)
-                vf_on = stock_vf and vf._prev_V is not None and "update" not in vf_own
+                # the stock virtual force is updated in the compiled call, unless its update
+                # is not the stock one (patched on the instance or on the class)
+                vf_on = stock_vf and vf._prev_V is not None and "update" not in vf_own \
+                    and vf_type.update is stock_update
                 out = fused(i, due, vf_on)
             else:
                 out = None
             if out is not None:  # the compiled form of the lines below (compiled.py)
+                self._copy_due = 0
+                self._xi_done = i + 1
                 xi, _, f_p, _, force, x, v = out
                 if not vf_on:
                     f_p = vf.update(xi)
             else:
                 if k and fused is not None:  # the noise was drawn anew: NumPy from here on
                     fused = self._compiled_sense = None
+                    self.compiled_tick_reason = ("the sensor noise was drawn anew during the "
+                                                 "run: the NumPy path from then on")
                 if due:
                     self._copy_history(i - due, due)
+                    self._copy_due = 0
                 r = rows[i]
                 r[:] = sd
                 if copies is not None:
@@ -568,10 +575,10 @@ class Simulation:
                                 xi_filt[lo:i + 1])
                 else:
                     xi = general(i)
+                self._xi_done = i + 1
                 f_p = vf.update(xi)
                 row = r.tolist()
                 force, x, v = row[fx], row[pq], row[pv]
-            self._xi_done = i + 1
             t = i * dt
             compression = -force  # the previous step's force, see module doc
             program(compression, t)
@@ -698,12 +705,10 @@ class Simulation:
     def _make_obstacle_program(self) -> Callable[[float, float], None]:
         """The obstacle's program, `program(compression_N, t)` each tick: velocity mode until
         contact is detected, then force mode; or hold in position mode. A closure over the
-        scenario's (frozen) values, made once."""
+        scenario's (frozen) values, made once; `obstacle_start_s` is read at each tick."""
         o, drv, period = self._obstacle_spec, self.obstacle_driver, self.period
         hold, threshold = o.mode == "hold", o.contact_threshold_N
         force_value, speed_value = self.s * o.force_after_contact_N, self.s * o.speed_m_s
-        t0 = self.obstacle_start_s
-        ramp_end = -math.inf if t0 is None else t0 + OBSTACLE_RAMP_S
         position, force, velocity = DriverMode.POSITION, DriverMode.FORCE, DriverMode.VELOCITY
 
         def program(compression_N: float, t: float) -> None:
@@ -715,7 +720,8 @@ class Simulation:
                 mode, value = force, force_value
             else:
                 mode, value = velocity, speed_value
-                if t < ramp_end:  # a delayed start (constructor)
+                t0 = self.obstacle_start_s
+                if t0 is not None and t < t0 + OBSTACLE_RAMP_S:  # a delayed start
                     u = min(max((t - t0) / OBSTACLE_RAMP_S, 0.0), 1.0)
                     value *= u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
             if drv.mode != mode:
