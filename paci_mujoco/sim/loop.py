@@ -589,14 +589,19 @@ class Simulation:
             self.f_p_N = f_p
             return obs
 
+        codes = {mode: int(mode) for mode in DriverMode}  # int() of an IntEnum is slower
+
         def act(obs: Observation) -> None:
             cmd: Command = ctl.step(obs, period)
-            mode = cmd.mode
+            mode, value = cmd.mode, cmd.value
             if mode != drv.mode:
                 drv.set_mode(mode)
-            drv.apply(s * cmd.value, period)
-            rec = (obs.t_s, obs.xi_V, vf.xi_dot_over_xi_1_s, obs.f_p_N, obs.f_c_N, obs.x_d_m,
-                   cmd.value, int(mode), int(obstacle_drv.mode), 1.0 if self.contact else 0.0)
+            drv.apply(s * value, period)
+            t, _, _, f_c, f_p, xi, x_d, _, _, _ = obs
+            code = codes.get(mode)
+            rec = (t, xi, vf.xi_dot_over_xi_1_s, f_p, f_c, x_d, value,
+                   int(mode) if code is None else code, codes[obstacle_drv.mode],
+                   1.0 if self.contact else 0.0)
             if parts is not None:
                 for p in parts:
                     rec += (p.x, p.v, p.a)
@@ -608,7 +613,7 @@ class Simulation:
             if rays_every and k % rays_every == 0:
                 if copies is not None:  # the rays need this state's kinematics, which
                     mujoco.mj_kinematics(m, d)  # mj_step recomputes
-                ray_log.append((obs.t_s, pr.cast()))
+                ray_log.append((t, pr.cast()))
             self._k = k + 1
 
         self._tick_sense, self._tick_act = sense, act
@@ -874,7 +879,7 @@ class Simulation:
                 if count > 1:
                     mujoco.mj_step(m, d, nstep=count - 1)
             else:
-                mujoco.mj_step(m, d, nstep=count)
+                mujoco.mj_step(m, d, count)
             self._guard.tick(d, (i + count) * self.dt)
         except BaseException:
             self._state = "failed"
@@ -961,7 +966,7 @@ class Simulation:
                     if count > 1:
                         step(m, d, nstep=count - 1)
                 else:
-                    step(m, d, nstep=count)
+                    step(m, d, count)  # positional: pybind11 parses a keyword more slowly
                 t_end = (i + count) * dt
                 if abs(d.time - t_end) > half_dt:  # the guard's own test (DivergenceGuard.tick)
                     guard_tick(d, t_end)
