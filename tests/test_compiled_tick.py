@@ -9,6 +9,7 @@ virtual force, an env's ticks). Skipped where Numba is not installed (the `fast`
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ pytest.importorskip("numba", exc_type=ImportError)  # also a numba that refuses 
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from paci_mujoco.errors import UserError  # noqa: E402
 from paci_mujoco.paths import SCENARIO_DIR  # noqa: E402
 from paci_mujoco.scenario.load import load_scenario  # noqa: E402
 from paci_mujoco.sim import compiled  # noqa: E402
@@ -246,10 +248,14 @@ def test_env_ticks_with_the_compiled_sensing_match_the_numpy_path(monkeypatch):
 def test_the_environment_variable_sets_the_mode(monkeypatch):
     for value, want in (("0", "off"), ("off", "off"), ("FALSE", "off"), (" no ", "off"),
                         ("1", "on"), ("On", "on"), ("yes", "on"), ("", "auto"),
-                        ("whatever", "auto")):
+                        ("AUTO", "auto")):
         monkeypatch.setenv(compiled.ENV, value)
         assert compiled.mode() == want, value
         assert compiled.enabled() == (want != "off")
+    for value in ("maybe", "2", "of", "on!"):
+        monkeypatch.setenv(compiled.ENV, value)
+        with pytest.raises(UserError, match=f"{compiled.ENV}=.*must be 1, on"):
+            compiled.mode()
     monkeypatch.delenv(compiled.ENV)
     assert compiled.mode() == "auto"
     previous = compiled.force("off")
@@ -259,6 +265,19 @@ def test_the_environment_variable_sets_the_mode(monkeypatch):
         compiled.force(previous)
     with pytest.raises(ValueError, match="mode must be"):
         compiled.force("sometimes")
+
+
+def test_a_bad_value_is_one_line_and_exit_status_2(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**os.environ, compiled.ENV: "sometimes"}
+    p = subprocess.run([sys.executable, "-m", "paci_mujoco.cli.entry", "run", "situation_c",
+                        "--trials", "1", "--set", "scenario.duration_s=0.05"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "PACI_MUJOCO_JIT='sometimes'" in lines[0], p.stderr
 
 
 def test_auto_compiles_once_the_process_has_run_enough_ticks(monkeypatch):

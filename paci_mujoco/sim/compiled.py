@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from paci_mujoco.errors import UserError
+
 ENV = "PACI_MUJOCO_JIT"
 _OFF = ("0", "off", "false", "no")
 _ON = ("1", "on", "true", "yes")
@@ -52,11 +54,20 @@ _NO_VF = (1.0,) * 7  # the virtual force's parameters where the compiled call do
 
 def mode() -> str:
     """"on", "off" or "auto": `force()`'s mode, else ``PACI_MUJOCO_JIT`` (1/on/true/yes,
-    0/off/false/no; unset or anything else: auto)."""
+    0/off/false/no, auto or unset). Any other value is a UserError naming the variable."""
     if _forced is not None:
         return _forced
-    value = os.environ.get(ENV, "").strip().lower()
-    return "off" if value in _OFF else ("on" if value in _ON else "auto")
+    raw = os.environ.get(ENV, "")
+    value = raw.strip().lower()
+    if value in _OFF:
+        return "off"
+    if value in _ON:
+        return "on"
+    if value in ("", "auto"):
+        return "auto"
+    raise UserError(f"{ENV}={raw!r}: must be 1, on, true or yes (compile the tick from the "
+                    f"first run), 0, off, false or no (never), or auto or unset (once this "
+                    f"process has simulated {AUTO_AFTER_TICKS} ticks)")
 
 
 def enabled() -> bool:
