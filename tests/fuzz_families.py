@@ -1,5 +1,5 @@
 """The bad-input campaign's families beyond scenario files (tests/test_fuzz_inputs.py runs them):
-plug-ins, the env, files read, outputs and CLI flags. Each case is generated from a seed
+plug-ins, the env, files read, outputs, CLI flags and the environment variables. Each case is generated from a seed
 (random.Random), run, and classified:
 
 - an expected outcome: "exit 0" (finite results), "exit 1, one line", "exit 2, one line", or
@@ -684,6 +684,57 @@ def flag_case(seed: int, tmp: Path, good: Path) -> str:
     if cmd in LONG:  # the flag boundary only: the command itself is not started
         return _boundary_only(argv, tmp)
     return cli_outcome(argv, cwd=tmp, json_out="--json" in argv)
+
+
+# The environment variables the package reads, and the commands that read them.
+ENV_VARS = {
+    "PACI_MUJOCO_JIT": [["run", "table4_pacic", "--trials", "1", *SHORT]],
+    "PACI_MUJOCO_NO_PLUGINS": [["run", "table4_pacic", "--trials", "1", *SHORT],
+                               ["scenarios", "--json"]],
+    "PACI_MUJOCO_MAX_RUN_BYTES": [["run", "table4_pacic", "--trials", "1", *SHORT]],
+    "PACI_MUJOCO_MAX_READ_BYTES": [["inspect", "GOOD", "--json"]],
+    "PACI_MUJOCO_CACHE_DIR": [["run", "table4_pacic", "--trials", "1", *SHORT]],
+}
+
+
+def _env_value(rng: random.Random, tmp: Path, good: Path) -> str:
+    kind = rng.randrange(9)
+    if kind == 0:
+        return rng.choice(["", " ", "0", "1", "on", "off", "auto", "yes", "no", "true", "FALSE"])
+    if kind == 1:
+        return rng.choice(["-1", "0", "1", "1e3", "1e99", "nan", "inf", "-inf", "2**63",
+                           "18446744073709551616", "0x10", "1_000", "3.5"])
+    if kind == 2:
+        return "".join(rng.choice("abc019 -_.:/\\é€\t") for _ in range(rng.randint(1, 12)))
+    if kind == 3:
+        return str(tmp / rng.choice(["new", "new/deeper", "with space", "é"]))
+    if kind == 4:
+        return rng.choice(["/proc/nope", "/dev/null", "/", str(good), "/nonexistent/x"])
+    if kind == 5:
+        return str(rng.randint(-10**6, 10**12))
+    if kind == 6:
+        return "x" * rng.randint(200, 5000)
+    if kind == 7:
+        return rng.choice(["\n", "1\n", " 1 ", "on\t"])
+    return rng.choice(["sometimes", "maybe", "2", "-0", "none", "null"])
+
+
+def env_var_case(seed: int, tmp: Path, good: Path) -> str:
+    """An environment variable the package reads, set to a random value, around a command that
+    reads it: the command runs, or refuses with one line."""
+    rng = random.Random(seed)
+    name = rng.choice(sorted(ENV_VARS))
+    value = _env_value(rng, tmp, good)
+    argv = [str(good) if a == "GOOD" else a for a in rng.choice(ENV_VARS[name])]
+    before = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        return cli_outcome(argv, cwd=tmp, json_out="--json" in argv)
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
 
 
 def _boundary_only(argv, tmp: Path) -> str:

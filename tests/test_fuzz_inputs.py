@@ -331,6 +331,7 @@ FAMILIES = [
     ("outputs: signals", ff.signal_case, 0, 0.025),
     ("outputs: concurrent writers", ff.concurrent_case, 0, 0.005),
     ("CLI flags", ff.flag_case, 6, 0.5),
+    ("environment variables", ff.env_var_case, 4, 0.2),
 ]
 
 
@@ -353,7 +354,7 @@ def good_log(tmp_path_factory):
 def _family(name, fn, n, tmp_path_factory, good_log, seed0):
     tally = FAMILY_TALLY.setdefault(name, Counter())
     found = []
-    needs_log = fn in (ff.file_case, ff.flag_case)
+    needs_log = fn in (ff.file_case, ff.flag_case, ff.env_var_case)
     for i in range(n):
         tally["cases"] += 1
         tmp = tmp_path_factory.mktemp("c")
