@@ -1,6 +1,6 @@
 """The bad-input campaign's families beyond scenario files (tests/test_fuzz_inputs.py runs them):
-plug-ins, the env, files read, outputs, CLI flags and the environment variables. Each case is generated from a seed
-(random.Random), run, and classified:
+plug-ins, the env, files read, outputs, CLI flags and the environment variables. Each case is
+generated from a seed (random.Random), run, and classified:
 
 - an expected outcome: "exit 0" (finite results), "exit 1, one line", "exit 2, one line", or
   for the env "refused (TypeError: ...)" (an exception of a documented type, with a message);

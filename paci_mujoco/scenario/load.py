@@ -233,9 +233,13 @@ def max_run_bytes() -> int:
     v = os.environ.get(MAX_RUN_BYTES_ENV)
     if v:
         try:
-            return int(float(v))
+            n = float(v)
+            if not math.isfinite(n) or n < 0:
+                raise ValueError(v)
+            return int(n)
         except ValueError:
-            raise UserError(f"{MAX_RUN_BYTES_ENV}={v!r}: must be a number of bytes") from None
+            raise UserError(f"{MAX_RUN_BYTES_ENV}={v!r}: must be a number of bytes, 0 or "
+                            f"more") from None
     return MAX_RUN_BYTES
 
 
