@@ -179,8 +179,8 @@ def run_bench(repeats: int = 5, duration_s: float | None = None, *, rerun: bool 
     ratio is `envs` bare runs' time over theirs), where gymnasium is installed."""
     from paci_mujoco.sim import compiled
 
-    previous = compiled.force("on") if compiled.mode() == "auto" else compiled.force(
-        compiled.mode())  # "auto" becomes "on": the loop as a long run sees it
+    mode = compiled.mode()
+    previous = compiled.force("on" if mode == "auto" else mode)  # a long run's loop
     try:
         return _run_bench(repeats, duration_s, rerun=rerun, sensor_costs=sensor_costs,
                           envs=envs)

@@ -140,9 +140,9 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
     """A compiled `sense(i, due, vf_on)` for a `Simulation`'s history loop and "", or None
     and why not (the loop imports this module, so the type is not named here).
 
-    ``sense(i, due, vf_on)`` first copies the `due` rows before row i from the sensor history (what
-    `Simulation._copy_history` does after a tick's steps, deferred into the next tick's one
-    call), then writes row i and the tick's block of raw, measured and filtered samples as
+    ``sense(i, due, vf_on)`` first copies the `due` rows before row i from the sensor history
+    (what `Simulation._copy_history` does after a tick's steps, deferred into the next tick's
+    one call), then writes row i and the tick's block of raw, measured and filtered samples as
     the NumPy path does, advances the noise pool and the low-pass, and returns (xi,
     xi_dot / xi, f_p, floored xi, row i's force, plant position, plant velocity). With
     `vf_on` it has updated the virtual force, which must then be the stock one
@@ -173,8 +173,7 @@ def sensing(sim: Any) -> tuple[Callable[[int, int, bool], tuple | None] | None, 
         return None, "Numba's BLAS products differ from NumPy's on this machine"
     from paci_mujoco.control.virtual_force import ViscousVirtualForce
 
-    q_mode = 0 if plan.q_lsb is None and plan.q_fs is None else (1 if plan.q_lsb is not None
-                                                                  else 2)
+    q_mode = 1 if plan.q_lsb is not None else (2 if plan.q_fs is not None else 0)
     nan = float("nan")
     vfo = sim.vf
     stock = type(vfo) is ViscousVirtualForce

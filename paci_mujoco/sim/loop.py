@@ -507,11 +507,13 @@ class Simulation:
         measurable share of it). The run loop calls both in turn; the env calls them around its
         action (`begin_tick` / `end_tick`).
 
-        Sensing: rows before i are in `_rows` (copied from the sensor history after the previous
-        tick's steps); row i is `sensordata` now, whose force is still the previous step's
+        Sensing: rows before i are in `_rows`, copied from the sensor history after the previous
+        tick's steps, or by this tick's compiled call where that copy was left to it
+        (`_copy_due`); row i is `sensordata` now, whose force is still the previous step's
         (module doc), with the joint columns from qpos and qvel where no `mj_step1` ran. The
-        same operations as the reference loop's `_tick`, leaner: the signal chain's block
-        kernel once the low-pass has its state, `chain.process` before (`_sense_block`)."""
+        same operations as the reference loop's `_tick`, leaner: the compiled call
+        (paci_mujoco.sim.compiled) or the signal chain's block kernel once the low-pass has its
+        state, `chain.process` before (`_sense_block`)."""
         rows, sd, spt, s = self._rows, self._sd, self.spt, self.s
         copies = self._joint_copy if self._joint_cols is not None else None
         kernel, law, gap_w, gap0 = self._kernel, self._law, self._gap_w, self._gap0
@@ -559,9 +561,7 @@ class Simulation:
                     fused = self._compiled_sense = None
                     self.compiled_tick_reason = ("the sensor noise was drawn anew during the "
                                                  "run: the NumPy path from then on")
-                if due:
-                    self._copy_history(i - due, due)
-                    self._copy_due = 0
+                self._sync_rows()
                 r = rows[i]
                 r[:] = sd
                 if copies is not None:
@@ -978,9 +978,7 @@ class Simulation:
                 self._ticks_done = k + 1
         except BaseException:
             self._state = "failed"
-            if self._copy_due:  # stopped between a tick's steps and the next tick
-                due, self._copy_due = self._copy_due, 0
-                self._copy_history(self._i - due, due)
+            self._sync_rows()  # stopped between a tick's steps and the next tick
             raise
         return self._ticks_done - first
 
